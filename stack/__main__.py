@@ -1,0 +1,5 @@
+"""``python -m stack`` runs the CLI."""
+
+from stack.cli.main import main
+
+raise SystemExit(main())
