@@ -47,12 +47,14 @@ class MazeObservation:
             camera estimate, noisy; for the analytic plant: exact).
         status: ``running``, ``goal`` or ``hole``.
         true_state: ground truth when the plant knows it (simulators), else ``None``.
+        bounces: wall hits during the last control period, when the plant can tell (else 0).
     """
 
     t_s: float
     state: np.ndarray
     status: Outcome
     true_state: np.ndarray | None = None
+    bounces: int = 0
 
 
 class MazePlant(abc.ABC):
