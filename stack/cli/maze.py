@@ -1,0 +1,240 @@
+"""``stack maze ...``: check, show, simulate, generate and pool (thesis §1.2.1, §2.4).
+
+Every command that writes or reads a trajectory does so behind ``--trace FILE``
+(the ``stack-trace/1`` ``.npz`` format of :mod:`stack.maze.trace`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stack.errors import InvalidInputError
+
+__all__ = ["register", "resolve_maze"]
+
+
+# ----------------------------------------------------------------------------- helpers
+def _finite_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
+        return value
+
+    return parse
+
+
+def _positive_float(name: str):
+    base = _finite_float(name)
+
+    def parse(text: str) -> float:
+        value = base(text)
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"{name} must be positive, got {text!r}")
+        return value
+
+    return parse
+
+
+def _nonnegative_float(name: str):
+    base = _finite_float(name)
+
+    def parse(text: str) -> float:
+        value = base(text)
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{name} must be >= 0, got {text!r}")
+        return value
+
+    return parse
+
+
+def _count(name: str, minimum: int = 0):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"{name} must be >= {minimum}, got {text!r}")
+        return value
+
+    return parse
+
+
+def resolve_maze(text: str):
+    """Load a maze from a file path, or from a registered layout name such as ``maze_a``."""
+    from stack.maze.layout import load_maze
+
+    path = Path(text)
+    if not path.exists() and path.suffix == "" and "/" not in text:
+        from stack.maze import registry
+
+        if text in registry.registered_mazes():
+            return registry.load_registered(text)
+    return load_maze(path)
+
+
+def _emit_json(obj: dict[str, Any]) -> None:
+    sys.stdout.write(json.dumps(obj, sort_keys=False) + "\n")
+
+
+# ----------------------------------------------------------------------------- commands
+def _cmd_check(args: argparse.Namespace) -> int:
+    maze = resolve_maze(args.file)
+    print(f"ok: {maze.name} ({len(maze.walls)} walls, {len(maze.holes)} holes)")
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from stack.maze.trace import load_trace
+
+    maze = resolve_maze(args.file)
+    trace = load_trace(args.trace) if args.trace else None
+    if trace is not None and trace.maze_hash and trace.maze_hash != maze.content_hash():
+        raise InvalidInputError(
+            "--trace", f"was recorded on maze {trace.maze_name!r}, not on {maze.name!r}", str(args.trace)
+        )
+    out = Path(args.out)
+    if out.suffix.lower() != ".png":
+        raise InvalidInputError("--out", "must be a .png file", str(out))
+    from stack.maze.figures import save_maze_figure
+
+    save_maze_figure(maze, out, trace=trace)
+    print(f"wrote {out}")
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from stack.maze.rollout import constant_force_policy, run_episode
+    from stack.maze.trace import save_trace
+
+    maze = resolve_maze(args.file)
+    force = np.array(args.force, dtype=np.float64)
+    plant = _make_plant(maze, plant=args.plant, noise=args.noise, seed=args.seed, gui=args.gui)
+    try:
+        trace = run_episode(plant, constant_force_policy(force), max_time_s=args.seconds)
+    finally:
+        plant.close()
+    if args.trace:
+        save_trace(trace, args.trace)
+    result = {
+        "maze": maze.name,
+        "plant": args.plant,
+        "force_n": [float(force[0]), float(force[1])],
+        "outcome": trace.outcome,
+        "t": float(trace.t[-1]),
+        "state": [float(v) for v in trace.states[-1]],
+        "bounces": int(trace.bounces),
+        "steps": int(trace.actions.shape[0]),
+    }
+    if args.trace:
+        result["trace"] = str(args.trace)
+    if args.json:
+        _emit_json(result)
+    else:
+        x, y, dx, dy = result["state"]
+        print(
+            f"{result['outcome']} at t = {result['t']:.3f} s: position ({x * 1000:.1f}, {y * 1000:.1f}) mm, "
+            f"velocity ({dx * 1000:.1f}, {dy * 1000:.1f}) mm/s, {result['bounces']} bounces"
+        )
+    return 0
+
+
+def _make_plant(maze, *, plant: str, noise: float, seed: int, gui: bool):
+    if plant == "model":
+        if gui:
+            raise InvalidInputError("--gui", "only applies to --plant pybullet")
+        from stack.maze.model_plant import ModelPlant, ModelPlantConfig
+        from stack.maze.physics import MazePhysicsConfig
+
+        return ModelPlant(
+            maze, ModelPlantConfig(physics=MazePhysicsConfig(noise_scale=noise), seed=seed)
+        )
+    from stack.maze.pybullet_plant import PyBulletMazePlant, PyBulletPlantConfig
+
+    return PyBulletMazePlant(maze, PyBulletPlantConfig(seed=seed, gui=gui, force_noise_scale=noise))
+
+
+def _cmd_generate(args: argparse.Namespace) -> int:
+    from stack.maze.generator import GeneratorConfig, generate_maze
+    from stack.maze.layout import save_maze
+
+    config = GeneratorConfig(seed=args.seed, difficulty=args.difficulty)
+    name = args.name or f"generated_{args.difficulty}_{args.seed}"
+    maze = generate_maze(config, name=name)
+    out = Path(args.out)
+    save_maze(maze, out)
+    print(f"wrote {out}: {maze.name} ({len(maze.walls)} walls, {len(maze.holes)} holes)")
+    return 0
+
+
+def _cmd_pool(args: argparse.Namespace) -> int:
+    from stack.maze.generator import generate_pool
+
+    paths = generate_pool(
+        train=args.train,
+        test=args.test,
+        seed=args.seed,
+        out_dir=Path(args.out),
+        difficulty=args.difficulty,
+        overwrite=args.overwrite,
+    )
+    print(f"wrote {len(paths)} mazes to {args.out} ({args.train} train, {args.test} test)")
+    return 0
+
+
+# ----------------------------------------------------------------------------- parser
+def register(domains: argparse._SubParsersAction) -> None:
+    maze = domains.add_parser("maze", help="the marble maze (thesis §1.2.1)")
+    commands = maze.add_subparsers(dest="command", metavar="COMMAND", parser_class=type(maze))
+    maze.set_defaults(handler=lambda args: (maze.print_help(sys.stderr), 2)[1])
+
+    p = commands.add_parser("check", help="validate a stack-maze/1 file")
+    p.add_argument("file", help="maze file (or a registered name such as maze_a)")
+    p.set_defaults(handler=_cmd_check)
+
+    p = commands.add_parser("show", help="draw a maze (and optionally a trace) to a PNG")
+    p.add_argument("file", help="maze file (or a registered name)")
+    p.add_argument("--out", required=True, help="output .png")
+    p.add_argument("--trace", help="a stack-trace/1 .npz to draw (positions and action arrows)")
+    p.set_defaults(handler=_cmd_show)
+
+    p = commands.add_parser("simulate", help="hold a constant force and report the outcome")
+    p.add_argument("file", help="maze file (or a registered name)")
+    p.add_argument("--force", nargs=2, type=_finite_float("--force"), required=True, metavar=("FX", "FY"),
+                   help="force [N] held throughout")
+    p.add_argument("--seconds", type=_positive_float("--seconds"), required=True, help="time limit [s]")
+    p.add_argument("--plant", choices=("model", "pybullet"), default="model")
+    p.add_argument("--noise", type=_nonnegative_float("--noise"), default=0.0,
+                   help="force-noise scale [N per m/s of speed] (default 0)")
+    p.add_argument("--seed", type=_count("--seed"), default=0)
+    p.add_argument("--trace", help="write the roll-out as a stack-trace/1 .npz")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--gui", action="store_true", help="PyBullet GUI (with --plant pybullet)")
+    p.set_defaults(handler=_cmd_simulate)
+
+    p = commands.add_parser("generate", help="a random maze with a reachable goal (thesis §2.4)")
+    p.add_argument("--seed", type=_count("--seed"), required=True)
+    p.add_argument("--out", required=True, help="output maze file (.json)")
+    p.add_argument("--difficulty", choices=("easy", "medium", "hard"), default="medium")
+    p.add_argument("--name", help="maze name (default generated_<difficulty>_<seed>)")
+    p.set_defaults(handler=_cmd_generate)
+
+    p = commands.add_parser("pool", help="training and test pools of random mazes (thesis §2.4)")
+    p.add_argument("--train", type=_count("--train"), default=30)
+    p.add_argument("--test", type=_count("--test"), default=10)
+    p.add_argument("--seed", type=_count("--seed"), required=True)
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--difficulty", choices=("easy", "medium", "hard"), default="medium")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing pool in --out")
+    p.set_defaults(handler=_cmd_pool)
