@@ -309,3 +309,34 @@ def test_bad_config_and_inputs_are_refused():
         m.step(np.array([np.nan, 0, 0, 0]), np.zeros(2))
     with pytest.raises(InvalidInputError, match="states"):
         m.step_batch(np.zeros((3, 3)), np.zeros((3, 2)))
+
+
+# ------------------------------------------------------ invariants, every registered maze
+from stack.maze import registry  # noqa: E402
+
+
+@pytest.mark.parametrize("name", registry.registered_mazes())
+def test_every_registered_maze_keeps_states_finite_legal_and_on_the_board(name):
+    maze = registry.load_registered(name)
+    geometry = MazeGeometry(maze)
+    m = MazeModel(maze, MazePhysicsConfig(noise_scale=0.05), rng=np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    n = 20000
+    states = np.column_stack(
+        [rng.uniform(0, maze.width_m, n), rng.uniform(0, maze.height_m, n), rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)]
+    )
+    for _ in range(10):
+        result = m.step_batch(states, rng.uniform(-0.007, 0.007, (n, 2)))
+        assert np.isfinite(result.states).all()
+        r = maze.ball.radius_m
+        assert (result.states[:, 0] >= r - 1e-9).all() and (result.states[:, 0] <= maze.width_m - r + 1e-9).all()
+        assert (result.states[:, 1] >= r - 1e-9).all() and (result.states[:, 1] <= maze.height_m - r + 1e-9).all()
+        assert (geometry.wall_clearance(result.states[:, 0:2]) >= -1e-9).all()
+        running = result.status == STATUS_RUNNING
+        assert (geometry.hole_containing(result.states[running, 0:2]) < 0).all()
+        holed = result.status == STATUS_HOLE
+        rim_distance, _, _ = geometry.closest_hole(result.states[holed, 0:2])
+        assert (rim_distance <= 1e-9).all()  # in a hole, or on its rim where it entered
+        assert ((result.t_s > 0) | ~running).all() and (result.t_s <= m.dt_s).all()
+        states = result.states[running]
+        n = states.shape[0]

@@ -327,17 +327,6 @@ def _step_one(x, y, vx, vy, fx, fy, dt, caps, edges, holes, goal, params):
     cnx = np.empty(n_caps + 4)
     cny = np.empty(n_caps + 4)
 
-    # ---- events at the very start: already in a hole or at the goal.
-    for h in range(n_holes):
-        ddx = x - holes[h, 0]
-        ddy = y - holes[h, 1]
-        if ddx * ddx + ddy * ddy <= holes[h, 2] * holes[h, 2]:
-            return x, y, vx, vy, STATUS_HOLE, 0.0, 0
-    ddx = x - goal[0]
-    ddy = y - goal[1]
-    if ddx * ddx + ddy * ddy <= goal[2] * goal[2]:
-        return x, y, vx, vy, STATUS_GOAL, 0.0, 0
-
     # ---- resolve penetration of states that start inside a wall (e.g. grid states of the DP):
     # push the centre to the nearest point outside and drop the inward velocity.
     for _ in range(4):
@@ -391,6 +380,17 @@ def _step_one(x, y, vx, vy, fx, fy, dt, caps, edges, holes, goal, params):
                 moved = True
         if not moved:
             break
+
+    # ---- events at the very start: already in a hole or at the goal.
+    for h in range(n_holes):
+        ddx = x - holes[h, 0]
+        ddy = y - holes[h, 1]
+        if ddx * ddx + ddy * ddy <= holes[h, 2] * holes[h, 2]:
+            return x, y, vx, vy, STATUS_HOLE, 0.0, 0
+    ddx = x - goal[0]
+    ddy = y - goal[1]
+    if ddx * ddx + ddy * ddy <= goal[2] * goal[2]:
+        return x, y, vx, vy, STATUS_GOAL, 0.0, 0
 
     t = 0.0
     events = 0
