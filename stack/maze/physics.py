@@ -241,6 +241,23 @@ def _first_entry(c0, c1, c2, c3, c4, T, inside_at_zero_counts):
 
 
 @nb.njit(cache=True, inline="always")
+def _disc_entry(x, y, vx, vy, ax, ay, cx, cy, r, T, inside_at_zero_counts):
+    """First time in [0, T] the parabola ``p + v t + a t^2/2`` enters the disc ``(cx, cy, r)``:
+    the first entry of the quartic ``|w + v t + a t^2/2|^2 - r^2`` with ``w = p - c``."""
+    wx = x - cx
+    wy = y - cy
+    return _first_entry(
+        wx * wx + wy * wy - r * r,
+        2.0 * (wx * vx + wy * vy),
+        vx * vx + vy * vy + wx * ax + wy * ay,
+        vx * ax + vy * ay,
+        0.25 * (ax * ax + ay * ay),
+        T,
+        inside_at_zero_counts,
+    )
+
+
+@nb.njit(cache=True, inline="always")
 def _extent(x0, v, a, T):
     """Min and max over t in [0, T] of x0 + v t + a t^2 / 2."""
     x1 = x0 + v * T + 0.5 * a * T * T
@@ -536,17 +553,7 @@ def _step_one(x, y, vx, vy, fx, fy, dt, caps, edges, holes, goal, params):
                             kind = 2
                             hit_k = k
             for end in range(2):
-                cx = caps[k, 2 * end]
-                cy = caps[k, 2 * end + 1]
-                wx = x - cx
-                wy = y - cy
-                # |w + v t + a t^2/2|^2 - R^2
-                c4 = 0.25 * (ax_ * ax_ + ay_ * ay_)
-                c3 = vx * ax_ + vy * ay_
-                c2 = vx * vx + vy * vy + wx * ax_ + wy * ay_
-                c1 = 2.0 * (wx * vx + wy * vy)
-                c0 = wx * wx + wy * wy - R * R
-                te = _first_entry(c0, c1, c2, c3, c4, t_hit, False)
+                te = _disc_entry(x, y, vx, vy, ax_, ay_, caps[k, 2 * end], caps[k, 2 * end + 1], R, t_hit, False)
                 if te < t_hit:
                     t_hit = te
                     kind = 2
@@ -556,34 +563,14 @@ def _step_one(x, y, vx, vy, fx, fy, dt, caps, edges, holes, goal, params):
             r = holes[h, 2]
             if bx1 < holes[h, 0] - r or bx0 > holes[h, 0] + r or by1 < holes[h, 1] - r or by0 > holes[h, 1] + r:
                 continue
-            wx = x - holes[h, 0]
-            wy = y - holes[h, 1]
-            te = _first_entry(
-                wx * wx + wy * wy - r * r,
-                2.0 * (wx * vx + wy * vy),
-                vx * vx + vy * vy + wx * ax_ + wy * ay_,
-                vx * ax_ + vy * ay_,
-                0.25 * (ax_ * ax_ + ay_ * ay_),
-                t_hit,
-                True,
-            )
+            te = _disc_entry(x, y, vx, vy, ax_, ay_, holes[h, 0], holes[h, 1], r, t_hit, True)
             if te <= t_hit:
                 t_hit = te
                 kind = 3
         r = goal[2]
         if not (bx1 < goal[0] - r or bx0 > goal[0] + r or by1 < goal[1] - r or by0 > goal[1] + r):
-            wx = x - goal[0]
-            wy = y - goal[1]
-            te = _first_entry(
-                wx * wx + wy * wy - r * r,
-                2.0 * (wx * vx + wy * vy),
-                vx * vx + vy * vy + wx * ax_ + wy * ay_,
-                vx * ax_ + vy * ay_,
-                0.25 * (ax_ * ax_ + ay_ * ay_),
-                t_hit,
-                True,
-            )
-            if te < t_hit:
+            te = _disc_entry(x, y, vx, vy, ax_, ay_, goal[0], goal[1], r, t_hit, True)
+            if te < t_hit or (te == t_hit and kind != 3):
                 t_hit = te
                 kind = 4
 
