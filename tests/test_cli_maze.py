@@ -132,3 +132,17 @@ def test_generate_and_pool_are_reproducible(tmp_path):
     before = {p.name: p.read_bytes() for p in (tmp_path / "pool").iterdir()}
     assert_one_line_error(run("maze", "pool", "--train", "3", "--test", "2", "--seed", "2", "--out", tmp_path / "pool"))
     assert {p.name: p.read_bytes() for p in (tmp_path / "pool").iterdir()} == before
+
+
+def test_simulate_on_the_pybullet_plant_prints_only_json():
+    proc = run("maze", "simulate", "maze_a", "--force", "0.004", "0.002", "--seconds", "1.5", "--plant", "pybullet",
+               "--json", "--seed", "2", check_rc=0)
+    assert proc.stderr == ""
+    lines = proc.stdout.splitlines()
+    assert len(lines) == 1
+    out = json.loads(lines[0])
+    assert out["plant"] == "pybullet" and out["outcome"] in ("timeout", "hole", "goal")
+    assert len(out["state"]) == 4 and all(math.isfinite(v) for v in out["state"])
+    again = json.loads(run("maze", "simulate", "maze_a", "--force", "0.004", "0.002", "--seconds", "1.5", "--plant",
+                           "pybullet", "--json", "--seed", "2", check_rc=0).stdout)
+    assert again == out  # same seed, same result
