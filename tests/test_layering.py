@@ -44,3 +44,17 @@ def test_policy_side_modules_import_no_simulator():
         mods = imported_modules(ROOT / "stack" / "maze" / name)
         assert "stack._pybullet" not in mods and "pybullet" not in mods and "ompl" not in mods, name
         assert "matplotlib" not in mods and "stack.maze.figures" not in mods, name
+
+
+def test_the_maze_model_satisfies_the_planners_model_interface():
+    import numpy as np
+
+    import planners
+    from stack.maze import registry
+    from stack.maze.physics import STATUS_GOAL, STATUS_HOLE, STATUS_RUNNING, MazeModel
+
+    model = MazeModel(registry.load_registered("maze_a"))
+    assert isinstance(model, planners.BatchModel)
+    step = model.step_batch(np.array([[0.05, 0.05, 0.0, 0.0]]), np.array([0.002, 0.0]))
+    assert isinstance(step, planners.BatchStep)
+    assert (STATUS_RUNNING, STATUS_GOAL, STATUS_HOLE) == (planners.STATUS_RUNNING, planners.STATUS_GOAL, planners.STATUS_FAILED)
