@@ -146,3 +146,17 @@ def test_simulate_on_the_pybullet_plant_prints_only_json():
     again = json.loads(run("maze", "simulate", "maze_a", "--force", "0.004", "0.002", "--seconds", "1.5", "--plant",
                            "pybullet", "--json", "--seed", "2", check_rc=0).stdout)
     assert again == out  # same seed, same result
+
+
+def test_plan_json_contract(tmp_path):
+    out = json.loads(run("maze", "plan", "maze_a", "--json", "--trace", tmp_path / "p.npz", check_rc=0).stdout)
+    assert out["found"] is True and out["duration_s"] > 0 and out["expansions"] > 0 and out["states"] > 1
+    assert out["plan_time_s"] >= 0
+    trace = load_trace(tmp_path / "p.npz")
+    assert trace.states.shape[0] == out["states"] and trace.outcome == "goal"
+    proc = run("maze", "plan", "maze_b", "--budget", "3", "--json")
+    assert proc.returncode == 3
+    out = json.loads(proc.stdout)
+    assert out["found"] is False and out["expansions"] == 3 and out["states"] == 0
+    assert_one_line_error(run("maze", "plan", tmp_path / "missing.json"))
+    assert_one_line_error(run("maze", "plan", "maze_a", "--budget", "0"))

@@ -193,6 +193,58 @@ def _cmd_pool(args: argparse.Namespace) -> int:
     return 0
 
 
+def make_planner(maze, *, planner: str, use_multiplier: bool = True):
+    """The planner named on the command line, configured for ``maze``."""
+    if planner == "astar":
+        from planners.astar import AStarConfig
+        from stack.maze.planning import MazeAStarConfig, maze_astar
+
+        return maze_astar(maze, MazeAStarConfig(search=AStarConfig(use_multiplier=use_multiplier)))
+    if not use_multiplier:
+        raise InvalidInputError("--no-multiplier", "only applies to --planner astar")
+    from planners.ompl_wrapper import OmplConfig, OmplPlanner
+
+    return OmplPlanner(OmplConfig(kind=planner))
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from stack.maze.planning import maze_problem
+    from stack.maze.trace import Trace, save_trace
+
+    maze = resolve_maze(args.file)
+    planner = make_planner(maze, planner=args.planner, use_multiplier=not args.no_multiplier)
+    problem = maze_problem(maze)
+    result = planner.plan(problem, budget=args.budget, time_limit_s=args.time_limit, seed=args.seed)
+    out = {
+        "maze": maze.name,
+        "planner": args.planner,
+        "found": bool(result.found),
+        "duration_s": float(result.duration_s) if result.found else None,
+        "plan_time_s": float(result.plan_time_s),
+        "expansions": int(result.expansions),
+        "states": int(result.states.shape[0]),
+        "stop_reason": result.stop_reason,
+        "budget": int(args.budget),
+        "seed": int(args.seed),
+    }
+    if args.trace and result.found:
+        save_trace(
+            Trace(t=result.times, states=result.states, actions=result.actions, outcome="goal",
+                  maze_name=maze.name, maze_hash=maze.content_hash()),
+            args.trace,
+        )
+        out["trace"] = str(args.trace)
+    if args.json:
+        _emit_json(out)
+    elif result.found:
+        print(f"found a {out['duration_s']:.2f} s trajectory ({out['states']} states) with {args.planner} in "
+              f"{out['plan_time_s']:.2f} s, {out['expansions']} expansions")
+    else:
+        print(f"no solution with {args.planner}: {result.stop_reason} after {out['expansions']} expansions, "
+              f"{out['plan_time_s']:.2f} s", file=sys.stderr)
+    return 0 if result.found else 3
+
+
 # ----------------------------------------------------------------------------- parser
 def register(domains: argparse._SubParsersAction) -> None:
     maze = domains.add_parser("maze", help="the marble maze (thesis §1.2.1)")
@@ -222,6 +274,19 @@ def register(domains: argparse._SubParsersAction) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--gui", action="store_true", help="PyBullet GUI (with --plant pybullet)")
     p.set_defaults(handler=_cmd_simulate)
+
+    p = commands.add_parser("plan", help="plan a trajectory from the start to the goal (thesis §3.3.1)")
+    p.add_argument("file", help="maze file (or a registered name)")
+    p.add_argument("--planner", choices=("astar", "rrt", "est", "kpiece"), default="astar")
+    p.add_argument("--no-multiplier", action="store_true", help="A* without the action multiplier")
+    p.add_argument("--budget", type=_count("--budget", 1), default=200_000,
+                   help="work budget: A* node expansions / OMPL iterations (default 200000)")
+    p.add_argument("--time-limit", type=_positive_float("--time-limit"), default=60.0,
+                   help="wall-clock safety limit [s] (default 60)")
+    p.add_argument("--seed", type=_count("--seed"), default=0)
+    p.add_argument("--trace", help="write the plan as a stack-trace/1 .npz")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.set_defaults(handler=_cmd_plan)
 
     p = commands.add_parser("generate", help="a random maze with a reachable goal (thesis §2.4)")
     p.add_argument("--seed", type=_count("--seed"), required=True)
