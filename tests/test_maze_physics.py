@@ -263,6 +263,10 @@ def test_batch_and_single_step_agree_exactly():
         assert r.t_s == batch.t_s[i]
         assert r.bounces == batch.bounces[i]
     assert set(np.unique(batch.status)) >= {STATUS_RUNNING, STATUS_HOLE}
+    # Small batches run on the serial kernel: identical results.
+    small = m.step_batch(states[:100], actions[:100])
+    np.testing.assert_array_equal(small.states, batch.states[:100])
+    np.testing.assert_array_equal(small.status, batch.status[:100])
 
 
 def test_noise_is_speed_scaled_seeded_and_reproducible():

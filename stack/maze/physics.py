@@ -136,6 +136,9 @@ _CONTACT_TOL = 1e-8  # [m] gap below which a wall is "in contact" at a segment s
 _PUSH_EPS = 1e-10  # [m] after a hit the centre is placed this far outside the inflated wall
 _ROOT_TOL = 1e-13  # [s] bisection tolerance on event times
 _TINY_SPEED = 1e-12  # [m/s] speeds below this are zero
+# Batches smaller than this run on one thread: a parallel launch costs ~10 us on an idle machine
+# and milliseconds when the cores are busy (thread hand-off), more than stepping a few states.
+_PARALLEL_MIN_BATCH = 512
 
 
 @nb.njit(cache=True, inline="always")
@@ -665,6 +668,29 @@ def _step_many(states, actions, noise, use_noise, dt, caps, edges, holes, goal, 
         bounces[i] = nb_
 
 
+
+@nb.njit(cache=True)
+def _step_many_serial(states, actions, noise, use_noise, dt, caps, edges, holes, goal, params, out, status, t_end, bounces):
+    n = states.shape[0]
+    for i in range(n):
+        fx = actions[i, 0]
+        fy = actions[i, 1]
+        if use_noise:
+            speed = math.sqrt(states[i, 2] * states[i, 2] + states[i, 3] * states[i, 3])
+            fx += params[7] * speed * noise[i, 0]
+            fy += params[7] * speed * noise[i, 1]
+        x, y, vx, vy, st, te, nb_ = _step_one(
+            states[i, 0], states[i, 1], states[i, 2], states[i, 3], fx, fy, dt, caps, edges, holes, goal, params
+        )
+        out[i, 0] = x
+        out[i, 1] = y
+        out[i, 2] = vx
+        out[i, 3] = vy
+        status[i] = st
+        t_end[i] = te
+        bounces[i] = nb_
+
+
 # ============================================================================ model
 
 
@@ -779,7 +805,8 @@ class MazeModel:
         status = np.empty(n, dtype=np.int8)
         t_end = np.empty(n)
         bounces = np.empty(n, dtype=np.int32)
-        _step_many(
+        kernel = _step_many if n >= _PARALLEL_MIN_BATCH else _step_many_serial
+        kernel(
             s, a, noise, self._noisy(), self._dt(dt_s), self._caps, self._edges, self._holes, self._goal,
             self._params, out, status, t_end, bounces,
         )
