@@ -245,6 +245,82 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return 0 if result.found else 3
 
 
+#: Force-noise scale [N per m/s] of the learning experiments (fig. 3.4); docs/maze_learning.md.
+DEFAULT_LEARN_NOISE = 0.01
+
+
+def _cmd_learn(args: argparse.Namespace) -> int:
+    from stack.library.policy import TrajectoryLibrary
+    from stack.maze.learning import LearningConfig, LibraryLearner
+    from stack.maze.library_store import StoreSink, load_library, open_maze_store
+
+    maze = resolve_maze(args.file)
+    planner = make_planner(maze, planner=args.planner)
+    store = None
+    sink = None
+    library = TrajectoryLibrary()
+    if args.library:
+        store = open_maze_store(args.library, maze)
+        library, ids = load_library(store)
+        sink = StoreSink(store, ids)
+    # Continuing a library draws fresh randomness: the seed is combined with the library's size.
+    seed = int(np.random.SeedSequence([args.seed, library.n_trajectories]).generate_state(1)[0])
+    plant = _make_plant(maze, plant=args.plant, noise=args.noise, seed=seed, gui=False)
+    try:
+        learner = LibraryLearner(maze, plant, planner, library, LearningConfig(seed=seed), sink=sink)
+        records = []
+        progress = _progress(args.runs, enabled=not args.json)
+        for _ in range(args.runs):
+            records.append(learner.run())
+            progress.update(1)
+        progress.close()
+    finally:
+        plant.close()
+        if store is not None:
+            store.close()
+    successes = [int(r.success) for r in records]
+    out = {
+        "maze": maze.name,
+        "planner": args.planner,
+        "plant": args.plant,
+        "noise": args.noise,
+        "runs": args.runs,
+        "successes": successes,
+        "library_pairs": int(library.n_pairs),
+        "trajectories": int(library.n_trajectories),
+        "plan_time_s": float(learner.plan_time_s),
+        "plans": int(learner.plans_attempted),
+        "outcomes": [r.outcome for r in records],
+    }
+    if args.library:
+        out["library"] = str(args.library)
+    if args.json:
+        _emit_json(out)
+    else:
+        per10 = [sum(successes[i : i + 10]) for i in range(0, len(successes), 10)]
+        print(f"{maze.name}: {sum(successes)}/{len(successes)} successes; per 10 starts: {per10}")
+        print(f"library: {out['trajectories']} trajectories, {out['library_pairs']} state-action pairs; "
+              f"planning {out['plan_time_s']:.1f} s over {out['plans']} plans")
+    return 0
+
+
+def _progress(total: int, *, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", disable=not enabled or not sys.stderr.isatty(), leave=False)
+
+
+def _cmd_library_info(args: argparse.Namespace) -> int:
+    from stack.store import format_info, library_info
+
+    info = library_info(args.library)
+    if args.json:
+        _emit_json(info)
+    else:
+        print(format_info(info))
+    return 0
+
+
 # ----------------------------------------------------------------------------- parser
 def register(domains: argparse._SubParsersAction) -> None:
     maze = domains.add_parser("maze", help="the marble maze (thesis §1.2.1)")
@@ -287,6 +363,26 @@ def register(domains: argparse._SubParsersAction) -> None:
     p.add_argument("--trace", help="write the plan as a stack-trace/1 .npz")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(handler=_cmd_plan)
+
+    p = commands.add_parser("learn", help="grow a trajectory library over N starts (thesis §3.3)")
+    p.add_argument("file", help="maze file (or a registered name)")
+    p.add_argument("--runs", type=_count("--runs", 1), required=True)
+    p.add_argument("--planner", choices=("astar", "rrt", "est", "kpiece"), default="astar")
+    p.add_argument("--plant", choices=("model", "pybullet"), default="model")
+    p.add_argument("--noise", type=_nonnegative_float("--noise"), default=DEFAULT_LEARN_NOISE,
+                   help=f"force-noise scale [N per m/s] (default {DEFAULT_LEARN_NOISE}, the fig. 3.4 level)")
+    p.add_argument("--seed", type=_count("--seed"), default=0)
+    p.add_argument("--library", help="SQLite library file: created, or continued when it exists")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.set_defaults(handler=_cmd_learn)
+
+    library = commands.add_parser("library", help="stored trajectory libraries")
+    library_commands = library.add_subparsers(dest="library_command", metavar="COMMAND", parser_class=type(maze))
+    library.set_defaults(handler=lambda args: (library.print_help(sys.stderr), 2)[1])
+    p = library_commands.add_parser("info", help="summarise a library file")
+    p.add_argument("library", help="library file")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(handler=_cmd_library_info)
 
     p = commands.add_parser("generate", help="a random maze with a reachable goal (thesis §2.4)")
     p.add_argument("--seed", type=_count("--seed"), required=True)

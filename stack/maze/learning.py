@@ -29,7 +29,7 @@ from stack.errors import InvalidInputError
 from stack.library.policy import LibraryPolicy, TrajectoryLibrary
 from stack.maze.layout import Maze
 from stack.maze.plant import MazePlant, Outcome
-from stack.maze.planning import goal_distance_field, maze_problem
+from stack.maze.planning import MazePlanningConfig, goal_distance_field, maze_problem
 from stack.maze.trace import Trace
 
 __all__ = ["LearningConfig", "RunRecord", "LibrarySink", "LibraryLearner", "ORIGINS"]
@@ -56,6 +56,7 @@ class LearningConfig:
         max_backtracks: planning attempts after a failure.
         plan_budget: planner work budget per trajectory (A* expansions).
         plan_time_limit_s: wall-clock safety limit per plan [s].
+        planning: the planning problem's settings (control period, force and speed bounds).
     """
 
     seed: int = 0
@@ -72,6 +73,7 @@ class LearningConfig:
     max_backtracks: int = 8
     plan_budget: int = 20_000
     plan_time_limit_s: float = 20.0
+    planning: MazePlanningConfig = MazePlanningConfig()
 
     def __post_init__(self) -> None:
         for name in ("run_time_limit_s", "no_progress_window_s", "plan_time_limit_s"):
@@ -141,7 +143,7 @@ class LibraryLearner:
     def plan_from(self, state: np.ndarray, *, origin: str) -> bool:
         """Plan from ``state`` and add the trajectory; False when no plan was found."""
         try:
-            problem = maze_problem(self.maze, start=np.asarray(state, dtype=np.float64))
+            problem = maze_problem(self.maze, start=np.asarray(state, dtype=np.float64), config=self.config.planning)
         except InvalidInputError:
             return False  # e.g. a noisy observation overlapping a wall
         self.plans_attempted += 1
