@@ -1,12 +1,11 @@
-"""`make demo`: the maze simulator on maze A, a closed-loop roll-out and its picture.
+"""`make demo`: the project's main job on its embedded defaults (thesis ch. 3).
 
-Runs the analytic simulator (thesis §1.2.1) on maze A with a simple goal-path-following feedback
-policy, at the plant's control period (1/30 s), and writes under ``results/demo/``:
-``maze_a_rollout.png`` (board, walls, holes, start, goal, marble positions and action arrows as in
-thesis fig. 3.7) and ``maze_a_rollout.npz`` (the stack-trace/1 trace). Later issues replace this
-with the trajectory-library main job.
+Learns a trajectory library on maze A over 30 noisy starts on the analytic simulator (A* fills the
+library; the nearest stored state gives the action; failures and stalls add trajectories and
+discount segments), prints the successes per 10 starts, and writes under ``results/demo/``:
+the library file (SQLite), the learning curve, the library's evolution and one trace.
 
-    .venv/bin/python scripts/demo.py [--maze maze_a] [--noise 0.0] [--seed 0] [--out results/demo]
+    .venv/bin/python scripts/demo.py [--runs 30] [--seed 0] [--out results/demo]
 """
 
 from __future__ import annotations
@@ -16,42 +15,50 @@ import sys
 import time
 from pathlib import Path
 
-from stack.cli.maze import resolve_maze
 from stack.errors import StackError
+from stack.maze import registry
+from stack.maze.experiment import run_sequence
 from stack.maze.figures import save_maze_figure
-from stack.maze.model_plant import ModelPlant, ModelPlantConfig
-from stack.maze.path_follower import PathFollower
-from stack.maze.physics import MazePhysicsConfig
-from stack.maze.rollout import run_episode
-from stack.maze.trace import save_trace
+from stack.maze.learning import DEFAULT_NOISE_SCALE
+from stack.maze.learning_figures import per_ten, save_learning_curves, save_library_evolution
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--maze", default="maze_a")
-    parser.add_argument("--noise", type=float, default=0.0, help="force-noise scale [N per m/s]")
+    parser.add_argument("--runs", type=int, default=30)
+    parser.add_argument("--noise", type=float, default=DEFAULT_NOISE_SCALE, help="force-noise scale [N per m/s]")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--seconds", type=float, default=60.0)
     parser.add_argument("--out", default="results/demo")
     args = parser.parse_args()
+    out = Path(args.out)
     try:
-        maze = resolve_maze(args.maze)
+        maze = registry.load_registered(args.maze)
         t0 = time.perf_counter()
-        plant = ModelPlant(maze, ModelPlantConfig(physics=MazePhysicsConfig(noise_scale=args.noise), seed=args.seed))
-        policy = PathFollower(maze)
-        trace = run_episode(plant, policy, max_time_s=args.seconds)
+        seq, snapshots, records = run_sequence(
+            maze, runs=args.runs, noise=args.noise, seed=args.seed, library_path=out / f"{maze.name}_library.sqlite",
+            snapshot_at={1, 10, args.runs},
+        )
         wall = time.perf_counter() - t0
-        out = Path(args.out)
-        trace_path = save_trace(trace, out / f"{maze.name}_rollout.npz")
-        png = save_maze_figure(maze, out / f"{maze.name}_rollout.png", trace=trace)
+        curve = save_learning_curves({maze.name: [seq["successes"]]}, out / "learning_curve.png")
+        evolution = save_library_evolution(maze, snapshots, out / "library_evolution.png")
+        wins = [r for r in records if r.success]
+        shown = wins[-1] if wins else records[-1]
+        trace = save_maze_figure(maze, out / "trace.png", trace=shown.trace,
+                                 title=f"{maze.name}: start {shown.run + 1} ({shown.outcome})")
     except StackError as exc:
         print(f"error: {exc.one_line()}", file=sys.stderr)
         return 2
-    print(f"maze {maze.summary()}: simulated roll-out with the goal-path follower")
-    print(f"  outcome {trace.outcome} after {trace.t[-1]:.2f} s simulated ({trace.actions.shape[0]} control periods, "
-          f"{trace.bounces} wall hits), {wall:.2f} s wall clock")
-    print(f"  picture: {png}")
-    print(f"  trace:   {trace_path}")
+    blocks = per_ten(seq["successes"]).tolist()
+    print(f"{maze.summary()}: trajectory library learned over {args.runs} starts "
+          f"(analytic simulator, force noise {args.noise} N per m/s)")
+    print(f"  successes per 10 starts: {blocks}")
+    print(f"  library: {seq['trajectories']} trajectories, {seq['pairs']} state-action pairs, "
+          f"{seq['plans']} plans in {seq['plan_time_s']:.1f} s; {wall:.1f} s in all")
+    print(f"  library file:     {seq['library']}")
+    print(f"  learning curve:   {curve}")
+    print(f"  library pictures: {evolution}")
+    print(f"  one trace:        {trace}")
     return 0
 
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from stack.errors import InvalidInputError
+from stack.maze.defaults import DEFAULT_NOISE_SCALE as DEFAULT_LEARN_NOISE
 
 __all__ = ["register", "resolve_maze"]
 
@@ -245,8 +246,6 @@ def _cmd_plan(args: argparse.Namespace) -> int:
     return 0 if result.found else 3
 
 
-#: Force-noise scale [N per m/s] of the learning experiments (fig. 3.4); docs/maze_learning.md.
-DEFAULT_LEARN_NOISE = 0.01
 
 
 def _cmd_learn(args: argparse.Namespace) -> int:

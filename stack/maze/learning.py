@@ -27,12 +27,13 @@ import numpy as np
 from planners.problem import Planner
 from stack.errors import InvalidInputError
 from stack.library.policy import LibraryPolicy, TrajectoryLibrary
+from stack.maze.defaults import DEFAULT_NOISE_SCALE
 from stack.maze.layout import Maze
 from stack.maze.plant import MazePlant, Outcome
 from stack.maze.planning import MazePlanningConfig, goal_distance_field, maze_problem
 from stack.maze.trace import Trace
 
-__all__ = ["LearningConfig", "RunRecord", "LibrarySink", "LibraryLearner", "ORIGINS"]
+__all__ = ["DEFAULT_NOISE_SCALE", "LearningConfig", "RunRecord", "LibrarySink", "LibraryLearner", "ORIGINS"]
 
 ORIGINS = ("initial", "random_near_path", "no_progress", "after_failure")
 

@@ -1,0 +1,112 @@
+"""Thesis figs. 3.4, 3.5 and 3.7: learning curves of trajectory libraries on mazes A and B.
+
+For each maze, ``--sequences`` sequences of starts (maze A 100, maze B 150 by default), each from
+an empty library stored in its own SQLite file, on the analytic simulator with speed-scaled force
+noise. Writes under ``--out`` (default docs/results/):
+
+* ``fig3_4_learning_curves.png`` — successes per 10 starts, every sequence and the mean;
+* ``fig3_5_library_<maze>.png`` — the library of the first sequence after several starts;
+* ``fig3_7_trace_<maze>.png`` — a successful run with the actions of the nearest library entries
+  drawn where they were planned;
+* ``maze_learning.json`` — all numbers: successes per run, per 10 starts, the mean over the
+  sequences of starts 21-30 (target >= 9.5), the worst sequence, library sizes, planning time, and
+  how often the first planned trajectory alone succeeds open-loop at the same noise.
+
+    .venv/bin/python scripts/exp_maze_learning.py [--quick] [--mazes maze_a maze_b] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from stack.maze import registry
+from stack.maze.experiment import open_loop_success, run_sequence
+from stack.maze.figures import save_maze_figure
+from stack.maze.learning import DEFAULT_NOISE_SCALE as DEFAULT_LEARN_NOISE
+from stack.maze.learning import LearningConfig
+from stack.maze.learning_figures import per_ten, save_learning_curves, save_library_evolution
+from stack.maze.planning import maze_astar
+
+THESIS = {"maze_a": "9-10 of 10 almost at once", "maze_b": "about 8 of 10 once trained"}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--mazes", nargs="+", default=["maze_a", "maze_b"])
+    parser.add_argument("--sequences", type=int, default=3)
+    parser.add_argument("--runs-a", type=int, default=100, help="starts per sequence on maze A")
+    parser.add_argument("--runs-b", type=int, default=150, help="starts per sequence on maze B")
+    parser.add_argument("--noise", type=float, default=DEFAULT_LEARN_NOISE, help="force-noise scale [N per m/s]")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--open-loop-trials", type=int, default=20)
+    parser.add_argument("--quick", action="store_true", help="maze A only, 1 sequence of 30 starts")
+    parser.add_argument("--out", default="docs/results")
+    parser.add_argument("--work", default="results/learning", help="where the library files go")
+    args = parser.parse_args()
+    if args.quick:
+        args.mazes, args.sequences, args.runs_a, args.runs_b, args.open_loop_trials = ["maze_a"], 1, 30, 30, 5
+    out, work = Path(args.out), Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    summary: dict = {"noise_scale": args.noise, "sequences": args.sequences, "seed": args.seed,
+                     "machine": f"{platform.machine()}, Python {platform.python_version()}", "mazes": {}}
+    curves = {}
+    total = sum((args.runs_a if m == "maze_a" else args.runs_b) * args.sequences for m in args.mazes)
+    with tqdm(total=total, unit="start", disable=not sys.stderr.isatty()) as progress:
+        for name in args.mazes:
+            maze = registry.load_registered(name)
+            runs = args.runs_a if name == "maze_a" else args.runs_b
+            sequences, first_snapshots, trace_record = [], None, None
+            for k in range(args.sequences):
+                seq, snaps, records = run_sequence(
+                    maze, runs=runs, noise=args.noise, seed=args.seed + 1000 * k, library_path=work / f"{name}_seq{k}.sqlite",
+                    snapshot_at={1, 5, 10, 30, runs} if k == 0 else set(), progress=progress,
+                )
+                sequences.append(seq)
+                if k == 0:
+                    first_snapshots = snaps
+                    wins = [r for r in records if r.success]
+                    trace_record = wins[-1] if wins else records[-1]
+            blocks = np.array([per_ten(s["successes"]) for s in sequences])
+            third = blocks[:, 2] if blocks.shape[1] >= 3 else np.array([np.nan])
+            open_loop = open_loop_success(maze, maze_astar(maze), LearningConfig(seed=args.seed), args.noise,
+                                          trials=args.open_loop_trials, seed=args.seed + 77)
+            summary["mazes"][name] = {
+                "runs": runs,
+                "per_ten_mean": blocks.mean(axis=0).round(3).tolist(),
+                "starts_21_30_mean": float(third.mean()),
+                "starts_21_30_worst": float(third.min()),
+                "final_10_mean": float(blocks[:, -1].mean()),
+                "open_loop_first_plan": open_loop,
+                "thesis": THESIS.get(name, ""),
+                "sequences": sequences,
+            }
+            curves[name] = [s["successes"] for s in sequences]
+            if first_snapshots:
+                save_library_evolution(maze, first_snapshots, out / f"fig3_5_library_{name}.png")
+            if trace_record is not None:
+                save_maze_figure(maze, out / f"fig3_7_trace_{name}.png", trace=trace_record.trace,
+                                 title=f"{name}: run {trace_record.run + 1} ({trace_record.outcome}), "
+                                       f"library of {trace_record.library_trajectories} trajectories")
+    save_learning_curves(curves, out / "fig3_4_learning_curves.png", reference=THESIS)
+    (out / "maze_learning.json").write_text(json.dumps(summary, indent=1) + "\n")
+    for name, s in summary["mazes"].items():
+        ol = s["open_loop_first_plan"]
+        print(f"{name}: successes per 10 starts (mean of {args.sequences}): {s['per_ten_mean']}")
+        print(f"  starts 21-30: mean {s['starts_21_30_mean']:.2f} / 10, worst sequence {s['starts_21_30_worst']:.0f} "
+              f"(target >= 9.5); thesis: {s['thesis']}")
+        print(f"  first plan alone, open-loop at the same noise: {ol['successes']}/{ol['trials']}")
+        print(f"  libraries: {[q['trajectories'] for q in s['sequences']]} trajectories, "
+              f"{[q['pairs'] for q in s['sequences']]} pairs")
+    print(f"wrote {out}/fig3_4_learning_curves.png, fig3_5_library_*.png, fig3_7_trace_*.png, maze_learning.json")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
