@@ -27,12 +27,10 @@ import numpy as np
 from tqdm import tqdm
 
 from stack.maze import registry
-from stack.maze.experiment import open_loop_success, run_sequence
+from stack.maze.experiment import learning_components, open_loop_success, run_sequence
 from stack.maze.figures import save_maze_figure
 from stack.maze.learning import DEFAULT_NOISE_SCALE as DEFAULT_LEARN_NOISE
-from stack.maze.learning import LearningConfig
 from stack.maze.learning_figures import per_ten, save_learning_curves, save_library_evolution
-from stack.maze.planning import maze_astar
 
 THESIS = {"maze_a": "9-10 of 10 almost at once", "maze_b": "about 8 of 10 once trained"}
 
@@ -47,12 +45,13 @@ def main() -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--open-loop-trials", type=int, default=20)
     parser.add_argument("--quick", action="store_true", help="maze A only, 1 sequence of 30 starts")
-    parser.add_argument("--out", default="docs/results")
+    parser.add_argument("--out", default=None, help="default docs/results (results/learning_quick with --quick)")
     parser.add_argument("--work", default="results/learning", help="where the library files go")
     args = parser.parse_args()
     if args.quick:
         args.mazes, args.sequences, args.runs_a, args.runs_b, args.open_loop_trials = ["maze_a"], 1, 30, 30, 5
-    out, work = Path(args.out), Path(args.work)
+    out = Path(args.out or ("results/learning_quick" if args.quick else "docs/results"))
+    work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     summary: dict = {"noise_scale": args.noise, "sequences": args.sequences, "seed": args.seed,
                      "machine": f"{platform.machine()}, Python {platform.python_version()}", "mazes": {}}
@@ -75,7 +74,8 @@ def main() -> int:
                     trace_record = wins[-1] if wins else records[-1]
             blocks = np.array([per_ten(s["successes"]) for s in sequences])
             third = blocks[:, 2] if blocks.shape[1] >= 3 else np.array([np.nan])
-            open_loop = open_loop_success(maze, maze_astar(maze), LearningConfig(seed=args.seed), args.noise,
+            ol_planner, ol_config = learning_components(maze, seed=args.seed)
+            open_loop = open_loop_success(maze, ol_planner, ol_config, args.noise,
                                           trials=args.open_loop_trials, seed=args.seed + 77)
             summary["mazes"][name] = {
                 "runs": runs,

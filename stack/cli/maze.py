@@ -250,11 +250,17 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 def _cmd_learn(args: argparse.Namespace) -> int:
     from stack.library.policy import TrajectoryLibrary
-    from stack.maze.learning import LearningConfig, LibraryLearner
+    from dataclasses import replace
+
+    from stack.maze.learning import LibraryLearner
     from stack.maze.library_store import StoreSink, load_library, open_maze_store
 
+    from stack.maze.experiment import learning_components
+
     maze = resolve_maze(args.file)
-    planner = make_planner(maze, planner=args.planner)
+    planner, config = learning_components(maze)
+    if args.planner != "astar":
+        planner = make_planner(maze, planner=args.planner)
     store = None
     sink = None
     library = TrajectoryLibrary()
@@ -266,7 +272,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
     seed = int(np.random.SeedSequence([args.seed, library.n_trajectories]).generate_state(1)[0])
     plant = _make_plant(maze, plant=args.plant, noise=args.noise, seed=seed, gui=False)
     try:
-        learner = LibraryLearner(maze, plant, planner, library, LearningConfig(seed=seed), sink=sink)
+        learner = LibraryLearner(maze, plant, planner, library, replace(config, seed=seed), sink=sink)
         records = []
         progress = _progress(args.runs, enabled=not args.json)
         for _ in range(args.runs):

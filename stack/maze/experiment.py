@@ -15,10 +15,20 @@ from stack.maze.learning import LearningConfig, LibraryLearner
 from stack.maze.library_store import StoreSink, open_maze_store
 from stack.maze.model_plant import ModelPlant, ModelPlantConfig
 from stack.maze.physics import MazePhysicsConfig
-from stack.maze.planning import maze_astar, maze_problem
+from stack.maze.defaults import learning_setup
+from stack.maze.planning import MazeAStarConfig, MazePlanningConfig, maze_astar, maze_problem
 from stack.maze.rollout import run_episode
 
-__all__ = ["open_loop_success", "run_sequence"]
+__all__ = ["learning_components", "open_loop_success", "run_sequence"]
+
+
+def learning_components(maze, *, seed: int = 0, **overrides):
+    """The A* planner and learning configuration of the experiments for ``maze``
+    (:func:`stack.maze.defaults.learning_setup`); ``overrides`` go to :class:`LearningConfig`."""
+    setup = learning_setup(maze.name)
+    planner = maze_astar(maze, MazeAStarConfig(hole_cost_weight_m2=setup["hole_cost_weight_m2"]))
+    config = LearningConfig(seed=seed, planning=MazePlanningConfig(max_speed_m_s=setup["max_speed_m_s"]), **overrides)
+    return planner, config
 
 
 def open_loop_success(maze, planner, config: LearningConfig, noise: float, *, trials: int, seed: int) -> dict:
@@ -46,8 +56,8 @@ def run_sequence(maze, *, runs: int, noise: float, seed: int, library_path: Path
     store = open_maze_store(library_path, maze)
     sink = StoreSink(store)
     plant = ModelPlant(maze, ModelPlantConfig(physics=MazePhysicsConfig(noise_scale=noise), seed=seed))
-    config = LearningConfig(seed=seed)
-    learner = LibraryLearner(maze, plant, maze_astar(maze), TrajectoryLibrary(), config, sink=sink)
+    planner, config = learning_components(maze, seed=seed)
+    learner = LibraryLearner(maze, plant, planner, TrajectoryLibrary(), config, sink=sink)
     records, snapshots = [], []
     t0 = time.perf_counter()
     for r in range(runs):

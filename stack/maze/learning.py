@@ -57,12 +57,15 @@ class LearningConfig:
         max_backtracks: planning attempts after a failure.
         plan_budget: planner work budget per trajectory (A* expansions).
         plan_time_limit_s: wall-clock safety limit per plan [s].
-        planning: the planning problem's settings (control period, force and speed bounds).
+        planning: the planning problem's settings (control period, force bounds, and the speed
+            bound 0.3 m/s of planned trajectories: thesis §3.3.1 "typical velocities are around
+            0.1 m/s"; faster plans are not robust to the speed-scaled noise). Per-maze
+            settings of the experiments: :func:`stack.maze.defaults.learning_setup`.
     """
 
     seed: int = 0
     run_time_limit_s: float = 40.0
-    initial_random_trajectories: int = 4
+    initial_random_trajectories: int = 10
     near_path_position_std_m: float = 0.004
     near_path_velocity_std_m_s: float = 0.02
     no_progress_window_s: float = 3.0
@@ -74,7 +77,7 @@ class LearningConfig:
     max_backtracks: int = 8
     plan_budget: int = 20_000
     plan_time_limit_s: float = 20.0
-    planning: MazePlanningConfig = MazePlanningConfig()
+    planning: MazePlanningConfig = MazePlanningConfig(max_speed_m_s=0.3)
 
     def __post_init__(self) -> None:
         for name in ("run_time_limit_s", "no_progress_window_s", "plan_time_limit_s"):

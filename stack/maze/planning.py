@@ -78,7 +78,7 @@ class MazeAStarConfig:
         grid_resolution_m: resolution of the position-only goal-distance grid (2 mm, thesis).
         hole_margin_m: holes are inflated by this beyond their radius in that grid [m].
         hole_cost_weight_m2: extra cost per step ``w / d^2`` with ``d`` the distance from the ball
-            centre to the closest hole rim [m]; 1e-4 m^2 = one extra step at 10 mm.
+            centre to the closest hole rim [m]; 1e-4 m^2 = one extra step at 10 mm, four at 5 mm.
         hole_cost_min_distance_m: ``d`` is clamped to at least this [m].
         field_resolution_m: resolution of the precomputed hole-cost grid [m].
     """
