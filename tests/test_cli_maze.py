@@ -160,3 +160,12 @@ def test_plan_json_contract(tmp_path):
     assert out["found"] is False and out["expansions"] == 3 and out["states"] == 0
     assert_one_line_error(run("maze", "plan", tmp_path / "missing.json"))
     assert_one_line_error(run("maze", "plan", "maze_a", "--budget", "0"))
+
+
+@pytest.mark.parametrize("planner", ["rrt", "kpiece"])
+def test_plan_with_ompl_planners(planner):
+    proc = run("maze", "plan", "maze_a", "--planner", planner, "--budget", "50000", "--json", "--seed", "3")
+    assert proc.stderr == ""  # no OMPL log lines, no nanobind leak warnings
+    out = json.loads(proc.stdout)
+    assert out["planner"] == planner and out["found"] is True and proc.returncode == 0
+    assert out["expansions"] > 0 and out["duration_s"] > 0

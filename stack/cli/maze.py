@@ -203,9 +203,9 @@ def make_planner(maze, *, planner: str, use_multiplier: bool = True):
         return maze_astar(maze, MazeAStarConfig(search=AStarConfig(use_multiplier=use_multiplier)))
     if not use_multiplier:
         raise InvalidInputError("--no-multiplier", "only applies to --planner astar")
-    from planners.ompl_wrapper import OmplConfig, OmplPlanner
+    from planners.ompl_wrapper import TUNED_CONFIGS, OmplPlanner
 
-    return OmplPlanner(OmplConfig(kind=planner))
+    return OmplPlanner(TUNED_CONFIGS[planner])
 
 
 def _cmd_plan(args: argparse.Namespace) -> int:
