@@ -1,4 +1,5 @@
-"""A* with and without the action multiplier (thesis §3.3.1: "over 10x faster", quality unchanged).
+"""A* with and without the action multiplier (thesis §3.3.1: "over 10x faster", quality unchanged),
+and (``--ompl``) against OMPL RRT / EST / KPIECE1 on the same queries (target: A* >= 5x faster).
 
 Same queries for both: the maze start plus ``--starts - 1`` legal states near the first path
 (seeded), on mazes A and B. Prints per maze: successes, median planning time, median expansions and
@@ -43,6 +44,7 @@ def main() -> None:
     parser.add_argument("--time-limit", type=float, default=120.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--quick", action="store_true", help="maze A, 2 starts")
+    parser.add_argument("--ompl", action="store_true", help="also OMPL RRT / EST / KPIECE1 (tuned) on the same queries")
     parser.add_argument("--json", help="also write the numbers to this file")
     args = parser.parse_args()
     if args.quick:
@@ -57,6 +59,11 @@ def main() -> None:
             "multiplier": maze_astar(maze, MazeAStarConfig(search=AStarConfig(use_multiplier=True))),
             "no multiplier": maze_astar(maze, MazeAStarConfig(search=AStarConfig(use_multiplier=False))),
         }
+        if args.ompl:
+            from planners.ompl_wrapper import TUNED_CONFIGS, OmplPlanner
+
+            for kind in ("rrt", "est", "kpiece"):
+                planners[f"ompl {kind}"] = OmplPlanner(TUNED_CONFIGS[kind])
         first = planners["multiplier"].plan(maze_problem(maze, config=planning), budget=args.budget,
                                             time_limit_s=args.time_limit)
         starts = query_states(maze, first.states, args.starts, rng) if first.found else [maze.start_state]
@@ -65,10 +72,10 @@ def main() -> None:
             results = [planner.plan(maze_problem(maze, start=s, config=planning), budget=args.budget,
                                     time_limit_s=args.time_limit) for s in starts]
             rows[variant] = results
-        both = [i for i in range(len(starts)) if all(rows[v][i].found for v in rows)]
+        both = [i for i in range(len(starts)) if rows["multiplier"][i].found and rows["no multiplier"][i].found]
         summary = {}
         for variant, results in rows.items():
-            sel = [results[i] for i in both]
+            sel = [r for r in results if r.found]
             summary[variant] = {
                 "solved": sum(r.found for r in results),
                 "queries": len(results),
@@ -87,6 +94,14 @@ def main() -> None:
             summary["speedup_median_time"] = speedup
             print(f"{name:8} speed-up of the multiplier (median time ratio over {len(both)} queries): {speedup:.1f}x "
                   f"(target >= 10x)")
+        if args.ompl:
+            a_star = summary["multiplier"]
+            for kind in ("rrt", "est", "kpiece"):
+                o = summary[f"ompl {kind}"]
+                if o["median_time_s"] and a_star["median_time_s"]:
+                    print(f"{name:8} A* vs OMPL {kind}: {o['median_time_s'] / a_star['median_time_s']:.1f}x faster, "
+                          f"duration {a_star['median_duration_s']:.2f} s vs {o['median_duration_s']:.2f} s "
+                          f"(target >= 5x, no longer)")
         report["mazes"][name] = summary
     if args.json:
         with open(args.json, "w") as fh:
