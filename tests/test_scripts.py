@@ -1,0 +1,54 @@
+"""Smoke tests: every script in scripts/ runs end to end with small settings (benchmarks are
+scripts, not timed tests: nothing here asserts a speed)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def run_script(name, *args, timeout=300):
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / name), *map(str, args)], capture_output=True,
+                          text=True, cwd=ROOT, timeout=timeout)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return proc.stdout
+
+
+def test_demo(tmp_path):
+    out = run_script("demo.py", "--runs", "10", "--out", tmp_path)
+    assert "successes per 10 starts" in out
+    for name in ("maze_a_library.sqlite", "learning_curve.png", "library_evolution.png", "trace.png"):
+        assert (tmp_path / name).stat().st_size > 0
+
+
+def test_exp_maze_learning_quick(tmp_path):
+    out = run_script("exp_maze_learning.py", "--quick", "--out", tmp_path / "o", "--work", tmp_path / "w")
+    summary = json.loads((tmp_path / "o" / "maze_learning.json").read_text())
+    assert len(summary["mazes"]["maze_a"]["sequences"][0]["successes"]) == 30
+    assert (tmp_path / "o" / "fig3_4_learning_curves.png").exists()
+    assert "starts 21-30" in out
+
+
+def test_bench_maze_physics():
+    out = run_script("bench_maze_physics.py", "--batch", "2000", "--single", "500", "--repeats", "1")
+    assert "single step: median" in out and "state-steps/s" in out
+
+
+def test_bench_astar_quick():
+    assert "speed-up of the multiplier" in run_script("bench_astar.py", "--quick")
+
+
+def test_bench_library_lookup_small():
+    out = run_script("bench_library_lookup.py", "--sizes", "1000", "--calls", "500", "--batch", "1000")
+    assert "1000" in out.replace(",", "")
+
+
+@pytest.mark.slow
+def test_bench_ompl_quick():
+    assert run_script("bench_ompl.py", "--quick", timeout=600)
