@@ -90,7 +90,7 @@ class AStarPlanner(Planner):
         goal_distance: position-only distance to the goal [m] for states ``(N, d)``; ``inf`` for
             positions the grid search cannot connect to the goal.
         extra_cost: additional cost per control period evaluated at the state reached (e.g. the
-            hole-proximity cost); ``None`` for none.
+            hole-proximity cost); ``inf`` forbids the state; ``None`` for none.
     """
 
     name = "astar"
@@ -178,29 +178,32 @@ class AStarPlanner(Planner):
             m = mult[node] if cfg.use_multiplier else 1
             while True:
                 expansions += 1
-                children = self._expand(model, state, actions, m, dt, lo, hi)
+                trail, n_steps, status, duration, cost = self._expand(model, state, actions, m, dt, lo, hi)
+                generated += n_actions
+                ok = np.flatnonzero(status != STATUS_FAILED)
                 leads_on = False
-                for a_idx, states_m, status, t_total, cost in children:
-                    generated += 1
-                    if status == STATUS_FAILED:
-                        continue
-                    end = states_m[-1]
-                    if status != STATUS_GOAL and self._bins(end[None, :])[0] in closed:
-                        pruned += 1
-                        continue
-                    leads_on = True
-                    child = len(parent)
-                    parent.append(node)
-                    action_of.append(a_idx)
-                    segment.append(states_m)
-                    g = g_cost[node] + cost
-                    g_cost.append(g)
-                    mult.append(min(m + 1, cfg.max_multiplier))
-                    is_goal.append(status == STATUS_GOAL)
-                    seg_time.append(t_total)
-                    h = 0.0 if status == STATUS_GOAL else float(self._heuristic(end[None, :])[0])
-                    counter += 1
-                    heapq.heappush(queue, (g + h, counter, child))
+                if ok.size:
+                    ends = trail[n_steps[ok] - 1, ok, :]
+                    keys = self._bins(ends)
+                    heur = self._heuristic(ends)
+                    for j, a_idx in enumerate(ok.tolist()):
+                        goal = status[a_idx] == STATUS_GOAL
+                        if not goal and keys[j] in closed:
+                            pruned += 1
+                            continue
+                        leads_on = True
+                        child = len(parent)
+                        parent.append(node)
+                        action_of.append(a_idx)
+                        segment.append(trail[: n_steps[a_idx], a_idx, :].copy())
+                        g = g_cost[node] + float(cost[a_idx])
+                        g_cost.append(g)
+                        mult.append(min(m + 1, cfg.max_multiplier))
+                        is_goal.append(bool(goal))
+                        seg_time.append(float(duration[a_idx]))
+                        h = 0.0 if goal else float(heur[j])
+                        counter += 1
+                        heapq.heappush(queue, (g + h, counter, child))
                 if leads_on or m <= 1 or not cfg.use_multiplier or expansions >= budget:
                     break
                 m //= 2  # none of the successors leads on: halve the multiplier and re-expand
@@ -252,8 +255,9 @@ class AStarPlanner(Planner):
         )
 
     def _expand(self, model, state, actions, m, dt, lo, hi):
-        """Apply every action ``m`` times from ``state``. Yields per action:
-        ``(index, states (k, d), status, duration_s, cost)``."""
+        """Apply every action ``m`` times from ``state``. Returns ``trail (m, n, d)`` (the state
+        after each period), ``n_steps (n,)`` periods actually simulated (fewer when an event ended
+        the action early), ``status (n,)``, ``duration_s (n,)`` and ``cost (n,)`` per action."""
         n = actions.shape[0]
         cur = np.repeat(state[None, :], n, axis=0)
         alive = np.ones(n, dtype=bool)
@@ -278,11 +282,9 @@ class AStarPlanner(Planner):
             step_cost = np.full(idx.size, self.config.step_cost)
             if self.extra_cost is not None:
                 step_cost = step_cost + np.asarray(self.extra_cost(nxt), dtype=np.float64)
+                # An infinite extra cost marks a forbidden state (e.g. too close to a hole).
+                st = np.where(np.isinf(step_cost) & (st != STATUS_GOAL), STATUS_FAILED, st)
             cost[idx] += step_cost
             status[idx] = st
             alive[idx] = st == 0
-        out = []
-        for i in range(n):
-            k = int(n_steps[i])
-            out.append((i, trail[:k, i, :].copy(), int(status[i]), float(duration[i]), float(cost[i])))
-        return out
+        return trail, n_steps, status, duration, cost

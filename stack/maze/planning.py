@@ -81,6 +81,8 @@ class MazeAStarConfig:
             centre to the closest hole rim [m]; 1e-4 m^2 = one extra step at 10 mm, four at 5 mm.
         hole_cost_min_distance_m: ``d`` is clamped to at least this [m].
         field_resolution_m: resolution of the precomputed hole-cost grid [m].
+        hole_keep_out_m: states whose ball centre comes within this of a hole rim are forbidden
+            (0 = none) [m].
     """
 
     search: AStarConfig = AStarConfig()
@@ -89,6 +91,7 @@ class MazeAStarConfig:
     hole_cost_weight_m2: float = 1e-4
     hole_cost_min_distance_m: float = 0.001
     field_resolution_m: float = 0.001
+    hole_keep_out_m: float = 0.0
 
 
 def goal_distance_field(maze: Maze, *, resolution_m: float = 0.002, hole_margin_m: float = 0.002) -> GridField:
@@ -111,7 +114,8 @@ def goal_distance_field(maze: Maze, *, resolution_m: float = 0.002, hole_margin_
     return GridField(values=values, resolution_m=resolution_m)
 
 
-def hole_cost_field(maze: Maze, *, weight_m2: float, min_distance_m: float, resolution_m: float) -> GridField:
+def hole_cost_field(maze: Maze, *, weight_m2: float, min_distance_m: float, resolution_m: float,
+                    keep_out_m: float = 0.0) -> GridField:
     """Extra step cost ``weight / d^2`` with ``d`` the distance from a ball centre to the closest
     hole rim, clamped at ``min_distance_m`` (thesis §3.3.1: "a cost inversely proportional to the
     squared distance to the closest hole")."""
@@ -125,7 +129,10 @@ def hole_cost_field(maze: Maze, *, weight_m2: float, min_distance_m: float, reso
     pts = np.stack([X.ravel(), Y.ravel()], axis=1)
     rim, _, _ = MazeGeometry(maze).closest_hole(pts)
     d = np.maximum(rim, min_distance_m)
-    return GridField(values=(weight_m2 / d**2).reshape(nx, ny), resolution_m=resolution_m)
+    cost = weight_m2 / d**2
+    if keep_out_m > 0:
+        cost = np.where(rim < keep_out_m, np.inf, cost)
+    return GridField(values=cost.reshape(nx, ny), resolution_m=resolution_m)
 
 
 def maze_astar(maze: Maze, config: MazeAStarConfig | None = None) -> AStarPlanner:
@@ -134,6 +141,6 @@ def maze_astar(maze: Maze, config: MazeAStarConfig | None = None) -> AStarPlanne
     goal = goal_distance_field(maze, resolution_m=cfg.grid_resolution_m, hole_margin_m=cfg.hole_margin_m)
     cost = hole_cost_field(
         maze, weight_m2=cfg.hole_cost_weight_m2, min_distance_m=cfg.hole_cost_min_distance_m,
-        resolution_m=cfg.field_resolution_m,
+        resolution_m=cfg.field_resolution_m, keep_out_m=cfg.hole_keep_out_m,
     )
     return AStarPlanner(cfg.search, goal_distance=goal, extra_cost=cost)
