@@ -259,6 +259,8 @@ class AStarPlanner(Planner):
         after each period), ``n_steps (n,)`` periods actually simulated (fewer when an event ended
         the action early), ``status (n,)``, ``duration_s (n,)`` and ``cost (n,)`` per action."""
         n = actions.shape[0]
+        if hasattr(model, "rollout_batch"):
+            return self._expand_rollout(model, state, actions, m, dt, lo, hi)
         cur = np.repeat(state[None, :], n, axis=0)
         alive = np.ones(n, dtype=bool)
         status = np.zeros(n, dtype=np.int64)
@@ -287,4 +289,28 @@ class AStarPlanner(Planner):
             cost[idx] += step_cost
             status[idx] = st
             alive[idx] = st == 0
+        return trail, n_steps, status, duration, cost
+
+    def _expand_rollout(self, model, state, actions, m, dt, lo, hi):
+        """:meth:`_expand` for models with ``rollout_batch`` (all m periods in one call); gives
+        the same result as the step-by-step loop."""
+        n = actions.shape[0]
+        trail, st_model, duration, n_steps = model.rollout_batch(np.repeat(state[None, :], n, axis=0), actions, m,
+                                                                dt_s=dt)
+        n_steps = np.asarray(n_steps, dtype=np.int64)
+        status = np.asarray(st_model, dtype=np.int64).copy()
+        valid = np.arange(m)[:, None] < n_steps[None, :]  # (m, n) periods actually simulated
+        last = np.zeros((m, n), dtype=bool)
+        last[n_steps - 1, np.arange(n)] = True
+        goal_step = last & (status == STATUS_GOAL)[None, :]
+        flat = trail.reshape(m * n, -1)
+        bad = ((flat < lo) | (flat > hi)).any(axis=1).reshape(m, n)
+        step_cost = np.full((m, n), self.config.step_cost)
+        if self.extra_cost is not None:
+            extra = np.asarray(self.extra_cost(flat), dtype=np.float64).reshape(m, n)
+            step_cost = step_cost + extra
+            bad |= np.isinf(extra)
+        bad &= valid & ~goal_step
+        status = np.where(bad.any(axis=0), STATUS_FAILED, status)
+        cost = np.where(valid, step_cost, 0.0).sum(axis=0)
         return trail, n_steps, status, duration, cost

@@ -26,11 +26,10 @@ class GridField:
     def __call__(self, states: np.ndarray) -> np.ndarray:
         states = np.asarray(states, dtype=np.float64)
         nx, ny = self.values.shape
-        i = np.rint((states[:, 0] - self.origin_m[0]) / self.resolution_m).astype(np.int64)
-        j = np.rint((states[:, 1] - self.origin_m[1]) / self.resolution_m).astype(np.int64)
-        np.clip(i, 0, nx - 1, out=i)
-        np.clip(j, 0, ny - 1, out=j)
-        return self.values[i, j]
+        # Clamp in floating point first (ufuncs: much cheaper than np.clip on small arrays).
+        fi = np.minimum(np.maximum(np.rint((states[:, 0] - self.origin_m[0]) / self.resolution_m), 0.0), nx - 1)
+        fj = np.minimum(np.maximum(np.rint((states[:, 1] - self.origin_m[1]) / self.resolution_m), 0.0), ny - 1)
+        return self.values[fi.astype(np.int64), fj.astype(np.int64)]
 
 
 def fill_blocked_from_nearest(values: np.ndarray, valid: np.ndarray, resolution_m: float) -> np.ndarray:

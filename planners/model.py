@@ -32,3 +32,10 @@ class BatchModel(Protocol):
     """A deterministic dynamics model: ``step_batch(states (N, d), actions (N, k) or (k,))``."""
 
     def step_batch(self, states: np.ndarray, actions: np.ndarray, *, dt_s: float | None = None) -> BatchStep: ...
+
+
+# Optional fast path: a model may also provide
+#   rollout_batch(states (N, d), actions (N, k), n_steps, *, dt_s) -> (trail (n_steps, N, d),
+#                 status (N,), t_s (N,), steps (N,))
+# holding each action for up to n_steps steps and stopping a row at its first event; the A*
+# action multiplier uses it when present (results identical to repeated step_batch calls).

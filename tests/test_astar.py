@@ -150,3 +150,22 @@ def test_multiplier_halves_and_re_expands_when_no_successor_leads_on():
     assert result.found
     assert result.info["re_expansions"] >= 1
     assert result.states[-1, 0] == pytest.approx(0.95, abs=0.02)
+
+
+class _StepOnly:
+    """The maze model without its rollout_batch fast path."""
+
+    def __init__(self, model):
+        self.model = model
+
+    def step_batch(self, states, actions, *, dt_s=None):
+        return self.model.step_batch(states, actions, dt_s=dt_s)
+
+
+def test_rollout_fast_path_gives_the_same_plan():
+    maze = registry.load_registered("maze_b")
+    planner = maze_astar(maze)
+    fast = planner.plan(maze_problem(maze), budget=50_000, time_limit_s=60)
+    slow = planner.plan(maze_problem(maze, model=_StepOnly(MazeModel(maze))), budget=50_000, time_limit_s=60)
+    assert fast.found and slow.found and fast.expansions == slow.expansions
+    np.testing.assert_array_equal(fast.states, slow.states)

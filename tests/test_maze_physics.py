@@ -344,3 +344,25 @@ def test_every_registered_maze_keeps_states_finite_legal_and_on_the_board(name):
         assert ((result.t_s > 0) | ~running).all() and (result.t_s <= m.dt_s).all()
         states = result.states[running]
         n = states.shape[0]
+
+
+def test_rollout_batch_equals_repeated_steps():
+    m = model(MAZE)
+    rng = np.random.default_rng(8)
+    n = 200
+    states = np.column_stack(
+        [rng.uniform(0, W, n), rng.uniform(0, H, n), rng.uniform(-0.5, 0.5, n), rng.uniform(-0.5, 0.5, n)]
+    )
+    actions = rng.uniform(-0.007, 0.007, (n, 2))
+    trail, status, t_total, steps = m.rollout_batch(states, actions, 7)
+    for i in range(n):
+        s, total = states[i], 0.0
+        for j in range(steps[i]):
+            r = m.step(s, actions[i])
+            np.testing.assert_array_equal(r.state, trail[j, i])
+            s, total = r.state, total + r.t_s
+            if r.status != STATUS_RUNNING:
+                assert j == steps[i] - 1 and r.status == status[i]
+        assert total == pytest.approx(t_total[i], abs=1e-15)
+        if steps[i] < 7:
+            assert status[i] != STATUS_RUNNING

@@ -691,6 +691,34 @@ def _step_many_serial(states, actions, noise, use_noise, dt, caps, edges, holes,
         bounces[i] = nb_
 
 
+@nb.njit(cache=True)
+def _rollout_serial(states, actions, n_steps, dt, caps, edges, holes, goal, params, trail, status, t_total, steps_done):
+    """Hold each row's action for up to ``n_steps`` periods (noise-free), stopping a row at its
+    first event; ``trail[j, i]`` is row i's state after period j."""
+    n = states.shape[0]
+    for i in range(n):
+        x = states[i, 0]
+        y = states[i, 1]
+        vx = states[i, 2]
+        vy = states[i, 3]
+        st = STATUS_RUNNING
+        total = 0.0
+        k = 0
+        while k < n_steps:
+            x, y, vx, vy, st, te, nb_ = _step_one(x, y, vx, vy, actions[i, 0], actions[i, 1], dt, caps, edges, holes, goal, params)
+            trail[k, i, 0] = x
+            trail[k, i, 1] = y
+            trail[k, i, 2] = vx
+            trail[k, i, 3] = vy
+            total += te
+            k += 1
+            if st != STATUS_RUNNING:
+                break
+        status[i] = st
+        t_total[i] = total
+        steps_done[i] = k
+
+
 # ============================================================================ model
 
 
@@ -811,6 +839,29 @@ class MazeModel:
             self._params, out, status, t_end, bounces,
         )
         return BatchStepResult(states=out, status=status, t_s=t_end, bounces=bounces)
+
+    def rollout_batch(
+        self, states: np.ndarray, actions: np.ndarray, n_steps: int, *, dt_s: float | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Hold each action for up to ``n_steps`` steps from each state, noise-free, in one compiled
+        call (the A* action multiplier). Returns ``trail (n_steps, N, 4)``, ``status (N,)``,
+        ``t_s (N,)`` (total time, shorter when an event ended the row) and ``steps (N,)``
+        (periods simulated). Identical to ``n_steps`` successive noise-free :meth:`step_batch`
+        calls that drop rows after their event."""
+        s = np.ascontiguousarray(np.asarray(states, dtype=np.float64))
+        a = np.ascontiguousarray(np.broadcast_to(np.asarray(actions, dtype=np.float64), (s.shape[0], 2)))
+        if s.ndim != 2 or s.shape[1] != 4:
+            raise InvalidInputError("states", "must have shape (N, 4)", s.shape)
+        if not (isinstance(n_steps, (int, np.integer)) and n_steps >= 1):
+            raise InvalidInputError("n_steps", "must be a positive integer", n_steps)
+        n = s.shape[0]
+        trail = np.zeros((int(n_steps), n, 4))
+        status = np.empty(n, dtype=np.int8)
+        t_total = np.empty(n)
+        steps = np.empty(n, dtype=np.int64)
+        _rollout_serial(s, a, int(n_steps), self._dt(dt_s), self._caps, self._edges, self._holes, self._goal,
+                        self._params, trail, status, t_total, steps)
+        return trail, status, t_total, steps
 
     def step_with_noise(
         self, state: np.ndarray, action: np.ndarray, noise: np.ndarray, *, dt_s: float | None = None

@@ -1,0 +1,627 @@
+"""Dynamic programming on a regular grid with multilinear interpolation (thesis §2.3, eqs. 2.1-2.2).
+
+Generic: a :class:`RegularGrid` over a box of a ``d``-dimensional state space (``d <= 4`` for the
+fused kernels), a finite action set, and any deterministic :class:`~planners.model.BatchModel`.
+The value function lives on the grid nodes and is multilinearly interpolated between the
+``2**d`` nodes around a point (Davies [13]); points outside the box are clamped to it.
+
+**Transitions** (:class:`GridTransitions`, built once by :func:`build_transitions`): every node is
+stepped under every action by the model; a successor that is still running is stored in a *fused*
+form, the flat index of the lower corner of its grid cell (``int32``) plus its ``d`` fractional
+coordinates inside that cell (``float32`` by default, ``float64`` optionally). The ``2**d`` node
+indices are ``base + corner_offsets`` and the weights are products of the fractions, so neither is
+stored: 20 bytes per (state, action) in 4-D instead of 16 x (4 + 8) = 192 bytes for explicit
+indices and float64 weights (:meth:`GridTransitions.sparse_matrices` builds those, one CSR matrix
+per action, as the reference backend). A transition the model reports as terminal (goal, failure,
+inside the step) stores ``base = -status`` and is not bootstrapped: its backup is the reward alone.
+
+**Rewards**: ``step_reward`` for every step, plus ``terminal_rewards[status]`` on a terminal step.
+
+**Sweeps** (:func:`value_iteration`, eq. 2.1; :func:`policy_evaluation`, eq. 2.2) are synchronous:
+every state is updated from the previous sweep's values. The fused kernels (numba, parallel over
+states) interpolate, add the reward and take the max over actions in one pass.
+
+**Backups** are counted by a :class:`BackupCounter`: one state evaluated under one action is one
+backup, so a value-iteration sweep adds ``n_states * n_actions``, a policy-evaluation sweep
+``n_states`` and :func:`action_values` on ``m`` states ``m * n_actions``. See ``docs/dp.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import numba as nb
+import numpy as np
+import scipy.sparse as sp
+
+from planners.model import STATUS_RUNNING, BatchModel
+
+__all__ = [
+    "RegularGrid",
+    "BackupCounter",
+    "GridTransitions",
+    "GridValueFunction",
+    "build_transitions",
+    "value_iteration",
+    "policy_evaluation",
+    "greedy_policy",
+    "action_values",
+    "MAX_FUSED_DIM",
+]
+
+#: The fused kernels handle grids of up to this many dimensions (lower ones are padded).
+MAX_FUSED_DIM = 4
+
+# A grid coordinate within this distance (in cells) of an integer is snapped to it, so a point
+# computed as ``low + k * spacing`` interpolates exactly the node ``k`` despite rounding.
+_SNAP_CELLS = 1e-9
+
+
+# =========================================================================== grid
+@dataclass(frozen=True)
+class RegularGrid:
+    """A regular grid with nodes at both ends of every range.
+
+    Node ``k`` of dimension ``j`` is at ``low[j] + k * spacing[j]`` with
+    ``spacing[j] = (high[j] - low[j]) / (counts[j] - 1)``, so the first node is at ``low`` and the
+    last exactly at ``high``. Flat node indices are C order (the last dimension varies fastest).
+
+    Attributes:
+        low, high: box bounds per dimension (tuples of floats, ``low < high``).
+        counts: nodes per dimension (each ``>= 2``).
+    """
+
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+    counts: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        low = tuple(float(v) for v in np.asarray(self.low, dtype=np.float64).reshape(-1))
+        high = tuple(float(v) for v in np.asarray(self.high, dtype=np.float64).reshape(-1))
+        counts = tuple(int(v) for v in np.asarray(self.counts).reshape(-1))
+        if not (len(low) == len(high) == len(counts) >= 1):
+            raise ValueError("low, high and counts must have one common length >= 1")
+        for lo, hi, n in zip(low, high, counts):
+            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+                raise ValueError(f"grid bounds must be finite with low < high, got ({lo}, {hi})")
+            if n < 2:
+                raise ValueError(f"every dimension needs at least 2 nodes, got {n}")
+        if math.prod(counts) >= 2**31:
+            raise ValueError("too many nodes for int32 indices")
+        object.__setattr__(self, "low", low)
+        object.__setattr__(self, "high", high)
+        object.__setattr__(self, "counts", counts)
+
+    @classmethod
+    def from_resolution(cls, low: Sequence[float], high: Sequence[float], resolution: Sequence[float]) -> "RegularGrid":
+        """Nodes at both ends of every range, ``round(span / resolution) + 1`` of them (at least 2),
+        so the spacing is the requested resolution adjusted to divide the range evenly."""
+        low_a = np.asarray(low, dtype=np.float64)
+        high_a = np.asarray(high, dtype=np.float64)
+        res = np.asarray(resolution, dtype=np.float64)
+        if low_a.shape != high_a.shape or low_a.shape != res.shape or not (res > 0).all():
+            raise ValueError("low, high and resolution must match in shape and resolution be positive")
+        counts = np.maximum(2, np.rint((high_a - low_a) / res).astype(np.int64) + 1)
+        return cls(tuple(low_a), tuple(high_a), tuple(int(c) for c in counts))
+
+    # ------------------------------------------------------------------ shape
+    @property
+    def ndim(self) -> int:
+        return len(self.counts)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return self.counts
+
+    @property
+    def n_nodes(self) -> int:
+        return int(math.prod(self.counts))
+
+    @property
+    def low_array(self) -> np.ndarray:
+        return np.array(self.low)
+
+    @property
+    def high_array(self) -> np.ndarray:
+        return np.array(self.high)
+
+    @property
+    def spacing(self) -> np.ndarray:
+        return (self.high_array - self.low_array) / (np.array(self.counts) - 1)
+
+    @property
+    def strides(self) -> np.ndarray:
+        """Flat-index stride of each dimension (C order), int64."""
+        s = np.ones(self.ndim, dtype=np.int64)
+        for j in range(self.ndim - 2, -1, -1):
+            s[j] = s[j + 1] * self.counts[j + 1]
+        return s
+
+    @property
+    def corner_offsets(self) -> np.ndarray:
+        """``(2**d,)`` flat offsets of the cell corners from its lower corner; corner ``c`` is
+        one node up in dimension ``j`` when bit ``j`` of ``c`` is set."""
+        c = np.arange(2**self.ndim)
+        bits = (c[:, None] >> np.arange(self.ndim)[None, :]) & 1
+        return (bits * self.strides[None, :]).sum(axis=1)
+
+    def axes(self) -> list[np.ndarray]:
+        """Node coordinates per dimension (the last one exactly ``high``)."""
+        out = []
+        for lo, hi, n in zip(self.low, self.high, self.counts):
+            h = (hi - lo) / (n - 1)
+            a = lo + h * np.arange(n, dtype=np.float64)
+            a[-1] = hi
+            out.append(a)
+        return out
+
+    def nodes(self) -> np.ndarray:
+        """All node coordinates ``(n_nodes, d)`` in flat-index order."""
+        mesh = np.meshgrid(*self.axes(), indexing="ij")
+        return np.stack([m.reshape(-1) for m in mesh], axis=1)
+
+    def nearest_node(self, points: np.ndarray) -> np.ndarray:
+        """Flat index of the node nearest to each point ``(N, d)`` (clamped to the box)."""
+        p = self._points(points)
+        u = np.clip((p - self.low_array) / self.spacing, 0.0, np.array(self.counts) - 1.0)
+        i = np.rint(u).astype(np.int64)
+        return i @ self.strides
+
+    # ---------------------------------------------------------- interpolation
+    def _points(self, points: np.ndarray) -> np.ndarray:
+        p = np.asarray(points, dtype=np.float64)
+        if p.ndim == 1:
+            p = p[None, :]
+        if p.ndim != 2 or p.shape[1] != self.ndim:
+            raise ValueError(f"points must have shape (N, {self.ndim})")
+        return p
+
+    def locate(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Cell of each point ``(N, d)``: ``base (N,)`` int64, the flat index of the cell's lower
+        corner, and ``frac (N, d)`` in ``[0, 1]``, the position inside the cell. Points outside the
+        box are clamped to it; the upper boundary belongs to the last cell (``frac = 1``)."""
+        p = self._points(points)
+        n = np.array(self.counts)
+        u = (p - self.low_array) / self.spacing
+        np.clip(u, 0.0, n - 1.0, out=u)
+        r = np.rint(u)
+        snap = np.abs(u - r) < _SNAP_CELLS
+        u[snap] = r[snap]
+        i = np.minimum(np.floor(u).astype(np.int64), n - 2)
+        frac = u - i
+        return i @ self.strides, frac
+
+    def weights(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Multilinear interpolation stencil: node indices ``(N, 2**d)`` int64 and weights
+        ``(N, 2**d)`` (non-negative, summing to 1) for every point."""
+        base, frac = self.locate(points)
+        return base[:, None] + self.corner_offsets[None, :], corner_weights(frac)
+
+    def interpolate(self, values: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """Multilinear interpolation of node ``values (n_nodes,)`` at ``points (N, d)``."""
+        v = np.asarray(values, dtype=np.float64).reshape(-1)
+        if v.shape[0] != self.n_nodes:
+            raise ValueError(f"values must have {self.n_nodes} entries")
+        idx, w = self.weights(points)
+        return (v[idx] * w).sum(axis=1)
+
+
+def corner_weights(frac: np.ndarray) -> np.ndarray:
+    """Weights ``(N, 2**d)`` of the cell corners from fractions ``(N, d)``; corner ``c`` takes
+    ``frac[j]`` in dimension ``j`` when bit ``j`` of ``c`` is set and ``1 - frac[j]`` otherwise."""
+    frac = np.asarray(frac, dtype=np.float64)
+    n, d = frac.shape
+    w = np.ones((n, 1))
+    for j in range(d):
+        t = frac[:, j : j + 1]
+        w = np.concatenate([w * (1.0 - t), w * t], axis=1)  # the "up" half of dimension j at +2**j
+    return w
+
+
+# ====================================================================== counter
+class BackupCounter:
+    """Running count of value backups (one state evaluated under one action = one backup).
+
+    Sweeps add to it when passed as ``counter=``; other algorithms (e.g. the full backups of
+    generalized policy iteration, including ones whose policy change is rejected) call :meth:`add`.
+    """
+
+    __slots__ = ("count",)
+
+    def __init__(self, count: int = 0) -> None:
+        self.count = int(count)
+
+    def add(self, n: int) -> int:
+        """Add ``n >= 0`` backups; returns the new total."""
+        n = int(n)
+        if n < 0:
+            raise ValueError("backup counts only grow")
+        self.count += n
+        return self.count
+
+    def reset(self) -> None:
+        self.count = 0
+
+    def __int__(self) -> int:
+        return self.count
+
+    def __repr__(self) -> str:
+        return f"BackupCounter({self.count})"
+
+
+# ================================================================== transitions
+@dataclass(frozen=True, eq=False)
+class GridTransitions:
+    """Successors of every grid node under every action, in fused form.
+
+    Attributes:
+        grid: the state grid.
+        actions: ``(A, k)`` the actions, in index order.
+        base: ``(N, A)`` int32; ``>= 0``: flat index of the lower corner of the successor's cell
+            (running); ``< 0``: ``-status`` of a terminal transition (not bootstrapped).
+        frac: ``(N, A, 4)`` float32 or float64; the successor's fractions inside its cell, padded
+            with zeros beyond the grid's dimension (unused where ``base < 0``).
+        reward_table: ``(S,)`` float64; ``reward_table[status]`` is the full reward of a
+            transition ending with ``status`` (``reward_table[0] = step_reward``).
+        dt_s: the model step used.
+    """
+
+    grid: RegularGrid
+    actions: np.ndarray
+    base: np.ndarray
+    frac: np.ndarray
+    reward_table: np.ndarray
+    dt_s: float
+
+    @property
+    def n_states(self) -> int:
+        return self.base.shape[0]
+
+    @property
+    def n_actions(self) -> int:
+        return self.base.shape[1]
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.base.nbytes + self.frac.nbytes)
+
+    @property
+    def status(self) -> np.ndarray:
+        """``(N, A)`` int8 status of each transition (0 running)."""
+        return np.where(self.base < 0, -self.base, 0).astype(np.int8)
+
+    def rewards(self) -> np.ndarray:
+        """``(N, A)`` reward of each transition."""
+        return self.reward_table[self.status]
+
+    def padded_strides(self) -> np.ndarray:
+        """``(4,)`` int64 strides, zero for padding dimensions."""
+        s = np.zeros(MAX_FUSED_DIM, dtype=np.int64)
+        s[: self.grid.ndim] = self.grid.strides
+        return s
+
+    def successor_weights(self, action: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For one action: ``running (N,)`` bool, node indices ``(N, 2**d)`` and weights
+        ``(N, 2**d)`` float64 (zero rows where not running)."""
+        b = self.base[:, action].astype(np.int64)
+        running = b >= 0
+        d = self.grid.ndim
+        w = corner_weights(self.frac[:, action, :d].astype(np.float64))
+        w[~running] = 0.0
+        idx = np.where(running, b, 0)[:, None] + self.grid.corner_offsets[None, :]
+        return running, idx, w
+
+    def sparse_matrices(self) -> list[sp.csr_matrix]:
+        """One ``(N, N)`` CSR matrix per action: row ``s`` holds the interpolation weights of the
+        successor of ``s`` (empty for terminal transitions). The reference / baseline backend."""
+        out = []
+        n = self.n_states
+        k = 2**self.grid.ndim
+        for a in range(self.n_actions):
+            running, idx, w = self.successor_weights(a)
+            indptr = np.zeros(n + 1, dtype=np.int64)
+            np.cumsum(running.astype(np.int64) * k, out=indptr[1:])
+            m = sp.csr_matrix((w[running].ravel(), idx[running].ravel().astype(np.int32), indptr), shape=(n, n))
+            out.append(m)
+        return out
+
+    def sparse_backend(self) -> tuple[list[sp.csr_matrix], np.ndarray]:
+        """The matrices of :meth:`sparse_matrices` and the rewards ``(A, N)``, built on first use
+        and kept on this object."""
+        cached = self.__dict__.get("_sparse")
+        if cached is None:
+            cached = (self.sparse_matrices(), np.ascontiguousarray(self.rewards().T))
+            object.__setattr__(self, "_sparse", cached)
+        return cached
+
+    def with_frac_dtype(self, dtype) -> "GridTransitions":
+        """The same transitions with fractions stored as ``dtype`` (float32 or float64)."""
+        return GridTransitions(grid=self.grid, actions=self.actions, base=self.base,
+                               frac=np.ascontiguousarray(self.frac, dtype=dtype),
+                               reward_table=self.reward_table, dt_s=self.dt_s)
+
+
+def build_transitions(
+    model: BatchModel,
+    grid: RegularGrid,
+    actions: np.ndarray,
+    *,
+    dt_s: float,
+    step_reward: float = -1.0,
+    terminal_rewards: Mapping[int, float],
+    frac_dtype=np.float32,
+    chunk_states: int = 1 << 18,
+) -> GridTransitions:
+    """Step every grid node under every action with ``model`` (deterministic) and store the
+    successors' cells (see :class:`GridTransitions`).
+
+    Args:
+        model: ``step_batch(states (N, d), actions (N, k)) -> states, status, t_s``.
+        grid: the state grid (``d <= 4``).
+        actions: ``(A, k)`` actions.
+        dt_s: model step [s].
+        step_reward: reward of every step.
+        terminal_rewards: extra reward per terminal status code (every non-running status the
+            model may report must be present).
+        frac_dtype: ``np.float32`` (default, 16 bytes per transition in 4-D) or ``np.float64``.
+        chunk_states: states per model call (bounds the temporary memory).
+    """
+    d = grid.ndim
+    if d > MAX_FUSED_DIM:
+        raise ValueError(f"grids of up to {MAX_FUSED_DIM} dimensions are supported, got {d}")
+    acts = np.atleast_2d(np.asarray(actions, dtype=np.float64))
+    n_actions = acts.shape[0]
+    if n_actions < 1:
+        raise ValueError("need at least one action")
+    statuses = sorted(int(s) for s in terminal_rewards)
+    if any(s <= STATUS_RUNNING for s in statuses):
+        raise ValueError("terminal statuses must be positive codes")
+    table = np.full((max(statuses, default=0) + 1,), np.nan)
+    table[0] = float(step_reward)
+    for s, r in terminal_rewards.items():
+        table[int(s)] = float(step_reward) + float(r)
+    n = grid.n_nodes
+    base = np.empty((n, n_actions), dtype=np.int32)
+    frac = np.zeros((n, n_actions, MAX_FUSED_DIM), dtype=frac_dtype)
+    nodes = grid.nodes()
+    for start in range(0, n, chunk_states):
+        stop = min(n, start + chunk_states)
+        states = nodes[start:stop]
+        for a in range(n_actions):
+            result = model.step_batch(states, acts[a], dt_s=dt_s)
+            status = np.asarray(result.status).astype(np.int64)
+            bad = (status != STATUS_RUNNING) & ~np.isin(status, statuses)
+            if bad.any():
+                raise ValueError(f"model reported status {int(status[bad][0])} without a terminal reward")
+            b, f = grid.locate(np.asarray(result.states))
+            base[start:stop, a] = np.where(status == STATUS_RUNNING, b, -status)
+            f[status != STATUS_RUNNING] = 0.0
+            frac[start:stop, a, :d] = f
+    return GridTransitions(grid=grid, actions=acts, base=base, frac=frac, reward_table=table, dt_s=float(dt_s))
+
+
+# ===================================================================== kernels
+@nb.njit(cache=True, inline="always")
+def _lerp2(V, b, su, sv, tu, tv):
+    a0 = V[b]
+    a1 = V[b + sv]
+    a2 = V[b + su]
+    a3 = V[b + su + sv]
+    l0 = a0 + tv * (a1 - a0)
+    l1 = a2 + tv * (a3 - a2)
+    return l0 + tu * (l1 - l0)
+
+
+@nb.njit(cache=True, inline="always")
+def _interp4(V, b, s0, s1, s2, s3, t0, t1, t2, t3):
+    """Multilinear interpolation in the 4-D cell with lower corner ``b`` (15 lerps)."""
+    c00 = _lerp2(V, b, s2, s3, t2, t3)
+    c01 = _lerp2(V, b + s1, s2, s3, t2, t3)
+    c10 = _lerp2(V, b + s0, s2, s3, t2, t3)
+    c11 = _lerp2(V, b + s0 + s1, s2, s3, t2, t3)
+    c0 = c00 + t1 * (c01 - c00)
+    c1 = c10 + t1 * (c11 - c10)
+    return c0 + t0 * (c1 - c0)
+
+
+@nb.njit(cache=True, inline="always")
+def _q(V, base, frac, rtab, s, a, s0, s1, s2, s3):
+    b = base[s, a]
+    if b < 0:
+        return rtab[-b]
+    return rtab[0] + _interp4(
+        V, np.int64(b), s0, s1, s2, s3,
+        np.float64(frac[s, a, 0]), np.float64(frac[s, a, 1]), np.float64(frac[s, a, 2]), np.float64(frac[s, a, 3]),
+    )
+
+
+@nb.njit(cache=True, parallel=True, fastmath=False)
+def _vi_sweep(base, frac, rtab, strides, V, out, policy, want_policy):
+    n, n_actions = base.shape
+    s0, s1, s2, s3 = strides[0], strides[1], strides[2], strides[3]
+    for s in nb.prange(n):
+        best = -np.inf
+        besta = 0
+        for a in range(n_actions):
+            q = _q(V, base, frac, rtab, s, a, s0, s1, s2, s3)
+            if q > best:
+                best = q
+                besta = a
+        out[s] = best
+        if want_policy:
+            policy[s] = besta
+
+
+@nb.njit(cache=True, parallel=True, fastmath=False)
+def _pe_sweep(base, frac, rtab, strides, pi, V, out):
+    n = base.shape[0]
+    s0, s1, s2, s3 = strides[0], strides[1], strides[2], strides[3]
+    for s in nb.prange(n):
+        out[s] = _q(V, base, frac, rtab, s, pi[s], s0, s1, s2, s3)
+
+
+@nb.njit(cache=True, parallel=True, fastmath=False)
+def _q_rows(base, frac, rtab, strides, rows, V, out):
+    n_actions = base.shape[1]
+    s0, s1, s2, s3 = strides[0], strides[1], strides[2], strides[3]
+    for i in nb.prange(rows.shape[0]):
+        s = rows[i]
+        for a in range(n_actions):
+            out[i, a] = _q(V, base, frac, rtab, s, a, s0, s1, s2, s3)
+
+
+# ==================================================================== sweeps
+_BACKENDS = ("fused", "sparse")
+
+
+def _check_values(transitions: GridTransitions, values: np.ndarray) -> np.ndarray:
+    v = np.ascontiguousarray(values, dtype=np.float64)
+    if v.shape != (transitions.n_states,):
+        raise ValueError(f"values must have shape ({transitions.n_states},)")
+    return v
+
+
+def value_iteration(
+    transitions: GridTransitions,
+    values: np.ndarray,
+    *,
+    sweeps: int = 1,
+    counter: BackupCounter | None = None,
+    backend: str = "fused",
+    return_policy: bool = False,
+):
+    """``sweeps`` synchronous value-iteration sweeps (eq. 2.1):
+    ``V'(s) = max_a [r(s, a) + V(s(a))]`` with ``V(s(a))`` interpolated (terminal transitions: the
+    reward alone). Returns the new values (the input is not modified), and with
+    ``return_policy`` also the greedy action ``(N,)`` int32 of the last sweep (ties: lowest index).
+
+    ``backend``: ``"fused"`` (numba kernel over the fused transitions, the default) or ``"sparse"``
+    (one scipy CSR product per action, the reference). Adds ``N * A * sweeps`` to ``counter``.
+    """
+    if backend not in _BACKENDS:
+        raise ValueError(f"backend must be one of {_BACKENDS}")
+    sweeps = int(sweeps)
+    if sweeps < 0:
+        raise ValueError("sweeps must be >= 0")
+    v = _check_values(transitions, values).copy()
+    policy = np.zeros(transitions.n_states, dtype=np.int32)
+    if backend == "fused":
+        out = np.empty_like(v)
+        strides = transitions.padded_strides()
+        for k in range(sweeps):
+            want = return_policy and k == sweeps - 1
+            _vi_sweep(transitions.base, transitions.frac, transitions.reward_table, strides, v, out, policy, want)
+            v, out = out, v
+    else:
+        mats, rewards = transitions.sparse_backend()
+        for k in range(sweeps):
+            q = np.empty((transitions.n_actions, transitions.n_states))
+            for a, m in enumerate(mats):
+                np.add(rewards[a], m @ v, out=q[a])
+            v = q.max(axis=0)
+            if return_policy and k == sweeps - 1:
+                policy = q.argmax(axis=0).astype(np.int32)
+    if counter is not None:
+        counter.add(transitions.n_states * transitions.n_actions * sweeps)
+    if return_policy:
+        if sweeps == 0:
+            policy, _ = greedy_policy(transitions, v)
+        return v, policy
+    return v
+
+
+def policy_evaluation(
+    transitions: GridTransitions,
+    policy: np.ndarray,
+    values: np.ndarray,
+    *,
+    sweeps: int = 1,
+    counter: BackupCounter | None = None,
+    backend: str = "fused",
+) -> np.ndarray:
+    """``sweeps`` synchronous policy-evaluation sweeps (eq. 2.2):
+    ``V'(s) = r(s, pi(s)) + V(s(pi(s)))``. ``policy (N,)`` holds action indices. Returns the new
+    values; adds ``N * sweeps`` to ``counter``."""
+    if backend not in _BACKENDS:
+        raise ValueError(f"backend must be one of {_BACKENDS}")
+    sweeps = int(sweeps)
+    if sweeps < 0:
+        raise ValueError("sweeps must be >= 0")
+    pi = np.ascontiguousarray(policy, dtype=np.int32)
+    if pi.shape != (transitions.n_states,) or (pi.size and (pi.min() < 0 or pi.max() >= transitions.n_actions)):
+        raise ValueError(f"policy must be ({transitions.n_states},) action indices in [0, {transitions.n_actions})")
+    v = _check_values(transitions, values).copy()
+    if backend == "fused":
+        out = np.empty_like(v)
+        strides = transitions.padded_strides()
+        for _ in range(sweeps):
+            _pe_sweep(transitions.base, transitions.frac, transitions.reward_table, strides, pi, v, out)
+            v, out = out, v
+    else:
+        mats, rewards = transitions.sparse_backend()
+        rows = [np.flatnonzero(pi == a) for a in range(transitions.n_actions)]
+        sub = [mats[a][r] for a, r in enumerate(rows)]
+        for _ in range(sweeps):
+            new = np.empty_like(v)
+            for a, r in enumerate(rows):
+                new[r] = rewards[a][r] + sub[a] @ v
+            v = new
+    if counter is not None:
+        counter.add(transitions.n_states * sweeps)
+    return v
+
+
+def action_values(
+    transitions: GridTransitions,
+    values: np.ndarray,
+    states: np.ndarray | None = None,
+    *,
+    counter: BackupCounter | None = None,
+) -> np.ndarray:
+    """Full backups ``Q(s, a) = r(s, a) + V(s(a))`` for ``states`` (flat indices; all when None):
+    ``(M, A)``. Adds ``M * A`` to ``counter`` (whatever the caller then does with them)."""
+    v = _check_values(transitions, values)
+    rows = np.arange(transitions.n_states) if states is None else np.asarray(states, dtype=np.int64).reshape(-1)
+    if rows.size and (rows.min() < 0 or rows.max() >= transitions.n_states):
+        raise ValueError("state indices out of range")
+    out = np.empty((rows.shape[0], transitions.n_actions))
+    _q_rows(transitions.base, transitions.frac, transitions.reward_table, transitions.padded_strides(),
+            np.ascontiguousarray(rows), v, out)
+    if counter is not None:
+        counter.add(rows.shape[0] * transitions.n_actions)
+    return out
+
+
+def greedy_policy(
+    transitions: GridTransitions, values: np.ndarray, *, counter: BackupCounter | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Greedy policy extraction: ``argmax_a [r(s, a) + V(s(a))]`` per state (ties: lowest action
+    index) and the maximum. Not counted unless ``counter`` is given (then ``N * A``)."""
+    v = _check_values(transitions, values)
+    out = np.empty_like(v)
+    policy = np.empty(transitions.n_states, dtype=np.int32)
+    _vi_sweep(transitions.base, transitions.frac, transitions.reward_table, transitions.padded_strides(),
+              v, out, policy, True)
+    if counter is not None:
+        counter.add(transitions.n_states * transitions.n_actions)
+    return policy, out
+
+
+# ============================================================== value function
+@dataclass(frozen=True, eq=False)
+class GridValueFunction:
+    """Node values on a grid, callable on points ``(N, d)`` (multilinear, clamped)."""
+
+    grid: RegularGrid
+    values: np.ndarray
+
+    def __post_init__(self) -> None:
+        v = np.ascontiguousarray(self.values, dtype=np.float64).reshape(-1)
+        if v.shape[0] != self.grid.n_nodes:
+            raise ValueError(f"values must have {self.grid.n_nodes} entries")
+        object.__setattr__(self, "values", v)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return self.grid.interpolate(self.values, points)
