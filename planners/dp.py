@@ -48,6 +48,8 @@ __all__ = [
     "policy_evaluation",
     "greedy_policy",
     "action_values",
+    "PolicyTable",
+    "corner_weights",
     "MAX_FUSED_DIM",
 ]
 
@@ -56,7 +58,11 @@ MAX_FUSED_DIM = 4
 
 # A grid coordinate within this distance (in cells) of an integer is snapped to it, so a point
 # computed as ``low + k * spacing`` interpolates exactly the node ``k`` despite rounding.
-_SNAP_CELLS = 1e-9
+_SNAP_CELLS = 1e-12
+
+# Kernel floating-point flags: only FMA contraction (``a + t * (b - a)`` becomes one fused
+# multiply-add; ~8 % faster sweeps); no reassociation, no finite-math assumptions (``-inf`` is used).
+_FP = {"contract"}
 
 
 # =========================================================================== grid
@@ -403,7 +409,7 @@ def build_transitions(
 
 
 # ===================================================================== kernels
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=_FP)
 def _lerp2(V, b, su, sv, tu, tv):
     a0 = V[b]
     a1 = V[b + sv]
@@ -414,7 +420,7 @@ def _lerp2(V, b, su, sv, tu, tv):
     return l0 + tu * (l1 - l0)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=_FP)
 def _interp4(V, b, s0, s1, s2, s3, t0, t1, t2, t3):
     """Multilinear interpolation in the 4-D cell with lower corner ``b`` (15 lerps)."""
     c00 = _lerp2(V, b, s2, s3, t2, t3)
@@ -426,7 +432,7 @@ def _interp4(V, b, s0, s1, s2, s3, t0, t1, t2, t3):
     return c0 + t0 * (c1 - c0)
 
 
-@nb.njit(cache=True, inline="always")
+@nb.njit(cache=True, inline="always", fastmath=_FP)
 def _q(V, base, frac, rtab, s, a, s0, s1, s2, s3):
     b = base[s, a]
     if b < 0:
@@ -437,11 +443,32 @@ def _q(V, base, frac, rtab, s, a, s0, s1, s2, s3):
     )
 
 
-@nb.njit(cache=True, parallel=True, fastmath=False)
-def _vi_sweep(base, frac, rtab, strides, V, out, policy, want_policy):
-    n, n_actions = base.shape
+# Each kernel has a serial body over a range of rows and a parallel driver over chunks of rows.
+# Small problems run serially: a parallel launch costs ~10 us on an idle machine and milliseconds
+# when the other core is busy (the OpenMP hand-off waits for a time slice).
+_PARALLEL_MIN_WORK = 1 << 17  # backups (or rows) per call
+_CHUNK_ROWS = 4096
+
+
+@nb.njit(cache=True, fastmath=_FP)
+def _vi_rows(base, frac, rtab, strides, V, out, lo, hi):
+    n_actions = base.shape[1]
     s0, s1, s2, s3 = strides[0], strides[1], strides[2], strides[3]
-    for s in nb.prange(n):
+    for s in range(lo, hi):
+        best = -np.inf
+        for a in range(n_actions):
+            q = _q(V, base, frac, rtab, s, a, s0, s1, s2, s3)
+            if q > best:
+                best = q
+        out[s] = best
+
+
+@nb.njit(cache=True, fastmath=_FP)
+def _vi_rows_policy(base, frac, rtab, strides, V, out, policy, lo, hi):
+    # A separate kernel: tracking the argmax costs ~15 % (data-dependent branches).
+    n_actions = base.shape[1]
+    s0, s1, s2, s3 = strides[0], strides[1], strides[2], strides[3]
+    for s in range(lo, hi):
         best = -np.inf
         besta = 0
         for a in range(n_actions):
@@ -450,26 +477,163 @@ def _vi_sweep(base, frac, rtab, strides, V, out, policy, want_policy):
                 best = q
                 besta = a
         out[s] = best
-        if want_policy:
-            policy[s] = besta
+        policy[s] = besta
 
 
-@nb.njit(cache=True, parallel=True, fastmath=False)
-def _pe_sweep(base, frac, rtab, strides, pi, V, out):
+@nb.njit(cache=True, parallel=True)
+def _vi_par(base, frac, rtab, strides, V, out, chunk):
     n = base.shape[0]
+    for c in nb.prange((n + chunk - 1) // chunk):
+        _vi_rows(base, frac, rtab, strides, V, out, c * chunk, min(n, (c + 1) * chunk))
+
+
+@nb.njit(cache=True, parallel=True)
+def _vi_par_policy(base, frac, rtab, strides, V, out, policy, chunk):
+    n = base.shape[0]
+    for c in nb.prange((n + chunk - 1) // chunk):
+        _vi_rows_policy(base, frac, rtab, strides, V, out, policy, c * chunk, min(n, (c + 1) * chunk))
+
+
+def _vi_sweep(base, frac, rtab, strides, V, out, policy, want_policy) -> None:
+    """One synchronous max-over-actions sweep: ``out[s] = max_a q(s, a)`` (and, when
+    ``want_policy``, the argmax into ``policy``)."""
+    n = base.shape[0]
+    parallel = n * base.shape[1] >= _PARALLEL_MIN_WORK
+    if want_policy:
+        if parallel:
+            _vi_par_policy(base, frac, rtab, strides, V, out, policy, _CHUNK_ROWS)
+        else:
+            _vi_rows_policy(base, frac, rtab, strides, V, out, policy, 0, n)
+    elif parallel:
+        _vi_par(base, frac, rtab, strides, V, out, _CHUNK_ROWS)
+    else:
+        _vi_rows(base, frac, rtab, strides, V, out, 0, n)
+
+
+@nb.njit(cache=True, fastmath=_FP)
+def _pe_rows(pbase, pfrac, rtab, strides, V, out, lo, hi):
     s0, s1, s2, s3 = strides[0], strides[1], strides[2], strides[3]
-    for s in nb.prange(n):
-        out[s] = _q(V, base, frac, rtab, s, pi[s], s0, s1, s2, s3)
+    for s in range(lo, hi):
+        b = pbase[s]
+        if b < 0:
+            out[s] = rtab[-b]
+        else:
+            out[s] = rtab[0] + _interp4(
+                V, np.int64(b), s0, s1, s2, s3,
+                np.float64(pfrac[s, 0]), np.float64(pfrac[s, 1]), np.float64(pfrac[s, 2]), np.float64(pfrac[s, 3]),
+            )
 
 
-@nb.njit(cache=True, parallel=True, fastmath=False)
-def _q_rows(base, frac, rtab, strides, rows, V, out):
+@nb.njit(cache=True, parallel=True)
+def _pe_par(pbase, pfrac, rtab, strides, V, out, chunk):
+    n = pbase.shape[0]
+    for c in nb.prange((n + chunk - 1) // chunk):
+        _pe_rows(pbase, pfrac, rtab, strides, V, out, c * chunk, min(n, (c + 1) * chunk))
+
+
+def _pe_sweep(pbase, pfrac, rtab, strides, V, out) -> None:
+    """One synchronous policy-evaluation sweep over a policy's gathered table."""
+    n = pbase.shape[0]
+    if n >= _PARALLEL_MIN_WORK:
+        _pe_par(pbase, pfrac, rtab, strides, V, out, _CHUNK_ROWS)
+    else:
+        _pe_rows(pbase, pfrac, rtab, strides, V, out, 0, n)
+
+
+@nb.njit(cache=True)
+def _extract_rows(base, frac, rows, pi, pbase, pfrac, lo, hi):
+    for i in range(lo, hi):
+        s = rows[i]
+        a = pi[i]
+        pbase[s] = base[s, a]
+        for j in range(4):
+            pfrac[s, j] = frac[s, a, j]
+
+
+@nb.njit(cache=True, parallel=True)
+def _extract_par(base, frac, rows, pi, pbase, pfrac, chunk):
+    m = rows.shape[0]
+    for c in nb.prange((m + chunk - 1) // chunk):
+        _extract_rows(base, frac, rows, pi, pbase, pfrac, c * chunk, min(m, (c + 1) * chunk))
+
+
+def _extract_policy(base, frac, rows, pi, pbase, pfrac) -> None:
+    """``pbase[rows[i]] = base[rows[i], pi[i]]`` and the same for the fractions."""
+    m = rows.shape[0]
+    if m >= _PARALLEL_MIN_WORK:
+        _extract_par(base, frac, rows, pi, pbase, pfrac, _CHUNK_ROWS)
+    else:
+        _extract_rows(base, frac, rows, pi, pbase, pfrac, 0, m)
+
+
+@nb.njit(cache=True, fastmath=_FP)
+def _q_rows_range(base, frac, rtab, strides, rows, V, out, lo, hi):
     n_actions = base.shape[1]
     s0, s1, s2, s3 = strides[0], strides[1], strides[2], strides[3]
-    for i in nb.prange(rows.shape[0]):
+    for i in range(lo, hi):
         s = rows[i]
         for a in range(n_actions):
             out[i, a] = _q(V, base, frac, rtab, s, a, s0, s1, s2, s3)
+
+
+@nb.njit(cache=True, parallel=True)
+def _q_rows_par(base, frac, rtab, strides, rows, V, out, chunk):
+    m = rows.shape[0]
+    for c in nb.prange((m + chunk - 1) // chunk):
+        _q_rows_range(base, frac, rtab, strides, rows, V, out, c * chunk, min(m, (c + 1) * chunk))
+
+
+def _q_rows(base, frac, rtab, strides, rows, V, out) -> None:
+    """``out[i, a] = q(rows[i], a)`` for every action."""
+    m = rows.shape[0]
+    if m * base.shape[1] >= _PARALLEL_MIN_WORK:
+        _q_rows_par(base, frac, rtab, strides, rows, V, out, _CHUNK_ROWS)
+    else:
+        _q_rows_range(base, frac, rtab, strides, rows, V, out, 0, m)
+
+
+class PolicyTable:
+    """The transitions of one policy, gathered into contiguous arrays for policy evaluation
+    (``(N,)`` bases and ``(N, 4)`` fractions: a sweep streams 20 bytes per state instead of picking
+    them out of the ``(N, A)`` tables). :meth:`set_actions` changes the policy in some states in
+    place (generalized policy iteration).
+
+    Attributes:
+        transitions: the full transitions.
+        policy: ``(N,)`` int32 action index per state (read-only view; use :meth:`set_actions`).
+    """
+
+    def __init__(self, transitions: GridTransitions, policy: np.ndarray) -> None:
+        self.transitions = transitions
+        pi = self._check(transitions, policy, transitions.n_states)
+        n = transitions.n_states
+        self._policy = pi.copy()
+        self.base = np.empty(n, dtype=np.int32)
+        self.frac = np.empty((n, MAX_FUSED_DIM), dtype=transitions.frac.dtype)
+        _extract_policy(transitions.base, transitions.frac, np.arange(n, dtype=np.int64), self._policy,
+                        self.base, self.frac)
+
+    @staticmethod
+    def _check(transitions: GridTransitions, actions: np.ndarray, n: int) -> np.ndarray:
+        a = np.ascontiguousarray(actions, dtype=np.int32).reshape(-1)
+        if a.shape != (n,) or (a.size and (a.min() < 0 or a.max() >= transitions.n_actions)):
+            raise ValueError(f"policy must be ({n},) action indices in [0, {transitions.n_actions})")
+        return a
+
+    @property
+    def policy(self) -> np.ndarray:
+        view = self._policy.view()
+        view.flags.writeable = False
+        return view
+
+    def set_actions(self, states: np.ndarray, actions: np.ndarray) -> None:
+        """Set ``policy[states] = actions`` (flat state indices, action indices)."""
+        rows = np.ascontiguousarray(states, dtype=np.int64).reshape(-1)
+        if rows.size and (rows.min() < 0 or rows.max() >= self.transitions.n_states):
+            raise ValueError("state indices out of range")
+        acts = self._check(self.transitions, np.broadcast_to(actions, rows.shape), rows.shape[0])
+        self._policy[rows] = acts
+        _extract_policy(self.transitions.base, self.transitions.frac, rows, acts, self.base, self.frac)
 
 
 # ==================================================================== sweeps
@@ -505,15 +669,17 @@ def value_iteration(
     sweeps = int(sweeps)
     if sweeps < 0:
         raise ValueError("sweeps must be >= 0")
-    v = _check_values(transitions, values).copy()
+    v = _check_values(transitions, values)
     policy = np.zeros(transitions.n_states, dtype=np.int32)
     if backend == "fused":
-        out = np.empty_like(v)
+        # Ping-pong between two fresh buffers; the caller's array is only read (first sweep).
+        buffers = [np.empty_like(v), np.empty_like(v) if sweeps > 1 else None]
         strides = transitions.padded_strides()
         for k in range(sweeps):
+            out = buffers[k % 2]
             want = return_policy and k == sweeps - 1
             _vi_sweep(transitions.base, transitions.frac, transitions.reward_table, strides, v, out, policy, want)
-            v, out = out, v
+            v = out
     else:
         mats, rewards = transitions.sparse_backend()
         for k in range(sweeps):
@@ -523,6 +689,8 @@ def value_iteration(
             v = q.max(axis=0)
             if return_policy and k == sweeps - 1:
                 policy = q.argmax(axis=0).astype(np.int32)
+    if sweeps == 0:
+        v = v.copy()
     if counter is not None:
         counter.add(transitions.n_states * transitions.n_actions * sweeps)
     if return_policy:
@@ -534,7 +702,7 @@ def value_iteration(
 
 def policy_evaluation(
     transitions: GridTransitions,
-    policy: np.ndarray,
+    policy: "np.ndarray | PolicyTable",
     values: np.ndarray,
     *,
     sweeps: int = 1,
@@ -542,23 +710,32 @@ def policy_evaluation(
     backend: str = "fused",
 ) -> np.ndarray:
     """``sweeps`` synchronous policy-evaluation sweeps (eq. 2.2):
-    ``V'(s) = r(s, pi(s)) + V(s(pi(s)))``. ``policy (N,)`` holds action indices. Returns the new
+    ``V'(s) = r(s, pi(s)) + V(s(pi(s)))``. ``policy``: ``(N,)`` action indices, or a
+    :class:`PolicyTable` (reuse one across calls to skip the gathering pass). Returns the new
     values; adds ``N * sweeps`` to ``counter``."""
     if backend not in _BACKENDS:
         raise ValueError(f"backend must be one of {_BACKENDS}")
     sweeps = int(sweeps)
     if sweeps < 0:
         raise ValueError("sweeps must be >= 0")
-    pi = np.ascontiguousarray(policy, dtype=np.int32)
-    if pi.shape != (transitions.n_states,) or (pi.size and (pi.min() < 0 or pi.max() >= transitions.n_actions)):
-        raise ValueError(f"policy must be ({transitions.n_states},) action indices in [0, {transitions.n_actions})")
-    v = _check_values(transitions, values).copy()
+    if isinstance(policy, PolicyTable):
+        if policy.transitions is not transitions:
+            raise ValueError("the policy table belongs to other transitions")
+        table = policy
+        pi = policy.policy
+    else:
+        table = None
+        pi = PolicyTable._check(transitions, policy, transitions.n_states)
+    v = _check_values(transitions, values)
     if backend == "fused":
-        out = np.empty_like(v)
-        strides = transitions.padded_strides()
-        for _ in range(sweeps):
-            _pe_sweep(transitions.base, transitions.frac, transitions.reward_table, strides, pi, v, out)
-            v, out = out, v
+        if sweeps > 0:
+            table = table if table is not None else PolicyTable(transitions, pi)
+            buffers = [np.empty_like(v), np.empty_like(v) if sweeps > 1 else None]
+            strides = transitions.padded_strides()
+            for k in range(sweeps):
+                out = buffers[k % 2]
+                _pe_sweep(table.base, table.frac, transitions.reward_table, strides, v, out)
+                v = out
     else:
         mats, rewards = transitions.sparse_backend()
         rows = [np.flatnonzero(pi == a) for a in range(transitions.n_actions)]
@@ -568,6 +745,8 @@ def policy_evaluation(
             for a, r in enumerate(rows):
                 new[r] = rewards[a][r] + sub[a] @ v
             v = new
+    if sweeps == 0:
+        v = v.copy()
     if counter is not None:
         counter.add(transitions.n_states * sweeps)
     return v

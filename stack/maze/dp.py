@@ -18,6 +18,7 @@ See ``docs/dp.md``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -186,7 +187,7 @@ class MazeDPConfig:
 
     def physics_config(self) -> MazePhysicsConfig:
         base = self.physics if self.physics is not None else MazePhysicsConfig()
-        return MazePhysicsConfig(**{**base.__dict__, "dt_s": self.dt_s})
+        return dataclasses.replace(base, dt_s=self.dt_s)
 
     def actions(self) -> np.ndarray:
         return dp_actions(self.n_actions, max_force_n=self.max_force_n)
@@ -261,14 +262,15 @@ class MazeDP:
         return GridValueFunction(self.grid, values)
 
     def trial(self, values: np.ndarray | None = None, *, policy: np.ndarray | None = None,
-              max_steps: int = TRIAL_MAX_STEPS, start: np.ndarray | None = None, record: bool = False) -> "TrialResult":
+              max_steps: int = TRIAL_MAX_STEPS, start: np.ndarray | None = None, clamp_velocity: bool = True,
+              record: bool = False) -> "TrialResult":
         """A greedy trial on this problem's model (see :func:`trial`): with ``values``, the action
         maximising ``r + V(s')``; with ``policy``, the nearest node's action."""
         if (values is None) == (policy is None):
             raise InvalidInputError("values/policy", "give exactly one")
         controller = self.value_function(values) if values is not None else GridPolicy(self.grid, policy)
         return trial(self.maze, controller, config=self.config, max_steps=max_steps, start=start,
-                     model=self.model, record=record)
+                     model=self.model, clamp_velocity=clamp_velocity, record=record)
 
 
 def build_maze_dp(maze: Maze, config: MazeDPConfig | None = None) -> MazeDP:
@@ -336,10 +338,18 @@ def trial(
     max_steps: int = TRIAL_MAX_STEPS,
     start: np.ndarray | None = None,
     model: MazeModel | None = None,
+    clamp_velocity: bool = True,
     record: bool = False,
 ) -> TrialResult:
     """Run the marble from ``start`` (the maze's start at rest by default) on the noise-free
     analytic model at ``config.dt_s`` for at most ``max_steps`` steps.
+
+    ``clamp_velocity`` (default): after every step the velocity is clamped to the grid's velocity
+    range (``config.grid.velocity_range_m_s``, thesis: "speeds between -50mm/s to +50mm/s ... were
+    allowed"), so the trial runs the same dynamics the DP's model describes (successors' velocities
+    are clamped there for interpolation). Without it the greedy policy, which sees no value beyond
+    the velocity edge, accelerates the marble far past 50 mm/s and the one-step lookahead no longer
+    predicts it (on maze A it falls into a hole even after value iteration has converged).
 
     With a :class:`~planners.dp.GridValueFunction` the action is the one maximising
     ``r(s, a) + V(s(a))`` (the reward alone for a terminal step; ties to the lowest index), the
@@ -364,6 +374,7 @@ def trial(
     outcome = "timeout"
     steps = 0
     dt = cfg.dt_s
+    v_low, v_high = cfg.grid.velocity_range_m_s
     for _ in range(max_steps):
         if by_value:
             res = mdl.step_batch(np.broadcast_to(state, (n_actions, 4)), actions, dt_s=dt)
@@ -378,6 +389,8 @@ def trial(
         total += float(rtab[st])
         steps += 1
         state = np.array(nxt, dtype=np.float64)
+        if clamp_velocity and st == STATUS_RUNNING:
+            np.clip(state[2:], v_low, v_high, out=state[2:])
         if record:
             visited.append(state.copy())
             chosen.append(a)
