@@ -135,3 +135,16 @@ def test_a_killed_learn_leaves_a_library_that_opens(tmp_path):
         store.integrity_check()
         library, _ = load_library(store)
     assert library.n_pairs > 0
+
+
+def test_learn_cli_model_update_on_the_pybullet_plant(tmp_path):
+    lib = tmp_path / "mu.sqlite"
+    p = run_cli("maze", "learn", "maze_a", "--runs", "3", "--plant", "pybullet", "--model-update", "--library", lib,
+                "--json")
+    assert p.returncode == 0, p.stderr
+    out = json.loads(p.stdout)
+    assert out["model_update"] is True and out["noise"] == 0.0 and len(out["successes"]) == 3
+    with BehaviorStore.open(lib) as store:
+        assert len(store.triplets()) > 0
+    p = run_cli("maze", "learn", "maze_a", "--runs", "1", "--model-update")
+    assert p.returncode == 2 and "--library" in p.stderr

@@ -268,11 +268,21 @@ def _cmd_learn(args: argparse.Namespace) -> int:
         store = open_maze_store(args.library, maze)
         library, ids = load_library(store)
         sink = StoreSink(store, ids)
+    if args.noise is None:
+        args.noise = DEFAULT_LEARN_NOISE if args.plant == "model" else 0.0
     # Continuing a library draws fresh randomness: the seed is combined with the library's size.
     seed = int(np.random.SeedSequence([args.seed, library.n_trajectories]).generate_state(1)[0])
     plant = _make_plant(maze, plant=args.plant, noise=args.noise, seed=seed, gui=False)
     try:
-        learner = LibraryLearner(maze, plant, planner, library, replace(config, seed=seed), sink=sink)
+        if args.model_update:
+            from stack.maze.hardware_learning import make_model_update_learner
+
+            if store is None:
+                raise InvalidInputError("--model-update", "needs --library (the observed triplets are stored there)")
+            learner = make_model_update_learner(maze, plant, seed=seed, store=store, library=library, sink=sink,
+                                                planner=planner, learning_config=replace(config, seed=seed))
+        else:
+            learner = LibraryLearner(maze, plant, planner, library, replace(config, seed=seed), sink=sink)
         records = []
         progress = _progress(args.runs, enabled=not args.json)
         for _ in range(args.runs):
@@ -296,6 +306,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
         "plan_time_s": float(learner.plan_time_s),
         "plans": int(learner.plans_attempted),
         "outcomes": [r.outcome for r in records],
+        "model_update": bool(args.model_update),
     }
     if args.library:
         out["library"] = str(args.library)
@@ -374,10 +385,13 @@ def register(domains: argparse._SubParsersAction) -> None:
     p.add_argument("--runs", type=_count("--runs", 1), required=True)
     p.add_argument("--planner", choices=("astar", "rrt", "est", "kpiece"), default="astar")
     p.add_argument("--plant", choices=("model", "pybullet"), default="model")
-    p.add_argument("--noise", type=_nonnegative_float("--noise"), default=DEFAULT_LEARN_NOISE,
-                   help=f"force-noise scale [N per m/s] (default {DEFAULT_LEARN_NOISE}, the fig. 3.4 level)")
+    p.add_argument("--noise", type=_nonnegative_float("--noise"), default=None,
+                   help=f"force-noise scale [N per m/s] (default {DEFAULT_LEARN_NOISE}, the fig. 3.4 level, on the "
+                        "model plant; 0 on the PyBullet plant, which has its own fixed camera and servo gaps)")
     p.add_argument("--seed", type=_count("--seed"), default=0)
     p.add_argument("--library", help="SQLite library file: created, or continued when it exists")
+    p.add_argument("--model-update", action="store_true",
+                   help="learn a model correction from observed triplets and plan on it (§3.3.2; docs/model_update.md)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(handler=_cmd_learn)
 
