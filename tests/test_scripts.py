@@ -52,3 +52,8 @@ def test_bench_library_lookup_small():
 @pytest.mark.slow
 def test_bench_ompl_quick():
     assert run_script("bench_ompl.py", "--quick", timeout=600)
+
+
+def test_exp_maze_hardware_quick(tmp_path):
+    run_script("exp_maze_hardware.py", "--quick", "--out", tmp_path / "o", "--work", tmp_path / "w", timeout=600)
+    assert (tmp_path / "o" / "maze_pybullet_learning.json").exists()

@@ -50,6 +50,7 @@ from stack.maze.learned_model import (
 from stack.maze.learning import LearningConfig, LibraryLearner, LibrarySink, RunRecord
 from stack.maze.library_store import StoreSink, load_library, open_maze_store
 from stack.maze.plant import MazeObservation, MazePlant
+from stack.maze.planning import maze_problem
 from stack.maze.pybullet_plant import PyBulletMazePlant, PyBulletPlantConfig
 from stack.store import BehaviorStore
 
@@ -133,8 +134,9 @@ class ModelUpdateLearner(LibraryLearner):
     """:class:`LibraryLearner` planning on a learned model updated after every run (§3.3.2).
 
     Args:
-        maze, plant, planner, library, config, sink: as for :class:`LibraryLearner`; ``planner``
-            must handle the model's state (A* is wrapped in :class:`ExtendedStateAStar`).
+        maze, plant, planner, library, config, sink: as for :class:`LibraryLearner`. An A* planner
+            is wrapped in :class:`ExtendedStateAStar` and plans with the actuator state; any other
+            planner (OMPL) plans in ``(x, y, dx, dy)`` on the model's settled-actuator response.
         model: the learned model (its triplets are the starting data).
         store: where each run's triplets are appended (``store.add_triplets``, one transaction per
             run); ``None`` keeps them in memory only.
@@ -178,7 +180,10 @@ class ModelUpdateLearner(LibraryLearner):
         else:
             start = self.model.augment(s, self.recorder.commands_before(state))
         try:
-            problem = learned_problem(self.maze, self.model, start=start, config=self.config.planning)
+            if isinstance(self.planner, ExtendedStateAStar):
+                problem = learned_problem(self.maze, self.model, start=start, config=self.config.planning)
+            else:  # other planners (OMPL) plan in (x, y, dx, dy): the settled-actuator response
+                problem = maze_problem(self.maze, start=start[0:4], config=self.config.planning, model=self.model)
         except InvalidInputError:
             return False  # e.g. a noisy observation overlapping a wall
         self.plans_attempted += 1
@@ -229,17 +234,24 @@ class ModelUpdateLearner(LibraryLearner):
             self.store.add_triplets(triplets.states, triplets.actions, triplets.deltas, triplets.prev_actions,
                                     run=f"{self.run_label}/{record.run}")
         t0 = time.perf_counter()
-        had_fit = self.model.fit is not None or (self.model.config.mode == "nearest" and self.model.n_triplets > 0)
+        had_fit = self.model_ready
         if self.update.update_model:
             self.model.add(triplets)
         else:
             self.model.triplets = self.model.triplets.concat(triplets)
         self.fit_time_s += time.perf_counter() - t0
         self.model_history.append(self.model.describe())
-        fitted = self.model.fit is not None or (self.model.config.mode == "nearest" and self.model.n_triplets > 0)
-        if self.update.replan_on_first_fit and fitted and not had_fit and self.library.n_pairs:
+        if self.update.replan_on_first_fit and self.model_ready and not had_fit and self.library.n_pairs:
             self.replan_library()
         return record
+
+    @property
+    def model_ready(self) -> bool:
+        """Whether the model differs from the analytic one (fitted; or, for the thesis' look-up,
+        holding triplets)."""
+        if self.model.config.mode == "nearest":
+            return self.model.n_triplets > 0
+        return self.model.fit is not None
 
     def replan_library(self) -> int:
         """Discount every trajectory so far by ``superseded_discount`` and plan the initial set
