@@ -30,7 +30,10 @@ def test_demo(tmp_path):
 def test_exp_maze_learning_quick(tmp_path):
     out = run_script("exp_maze_learning.py", "--quick", "--out", tmp_path / "o", "--work", tmp_path / "w")
     summary = json.loads((tmp_path / "o" / "maze_learning.json").read_text())
-    assert len(summary["mazes"]["maze_a"]["sequences"][0]["successes"]) == 30
+    policies = summary["mazes"]["maze_a"]["policies"]
+    assert list(policies) == ["feedback"]
+    assert len(policies["feedback"]["sequences"][0]["successes"]) == 30
+    assert set(summary["mazes"]["maze_a"]["open_loop_first_plan"]) >= {"successes", "with_feedback", "trials"}
     assert (tmp_path / "o" / "fig3_4_learning_curves.png").exists()
     assert "starts 21-30" in out
 

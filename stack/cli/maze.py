@@ -258,7 +258,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
     from stack.maze.experiment import learning_components
 
     maze = resolve_maze(args.file)
-    planner, config = learning_components(maze)
+    planner, config = learning_components(maze, policy=args.policy)
     if args.planner != "astar":
         planner = make_planner(maze, planner=args.planner)
     store = None
@@ -307,6 +307,7 @@ def _cmd_learn(args: argparse.Namespace) -> int:
         "plans": int(learner.plans_attempted),
         "outcomes": [r.outcome for r in records],
         "model_update": bool(args.model_update),
+        "policy": args.policy,
     }
     if args.library:
         out["library"] = str(args.library)
@@ -392,6 +393,9 @@ def register(domains: argparse._SubParsersAction) -> None:
     p.add_argument("--library", help="SQLite library file: created, or continued when it exists")
     p.add_argument("--model-update", action="store_true",
                    help="learn a model correction from observed triplets and plan on it (§3.3.2; docs/model_update.md)")
+    p.add_argument("--policy", choices=("feedback", "nearest"), default="feedback",
+                   help="feedback: nearest stored action plus its local LQR correction (default); nearest: the "
+                        "thesis' plain nearest-neighbour action (docs/library_policy.md)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.set_defaults(handler=_cmd_learn)
 

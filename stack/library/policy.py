@@ -14,6 +14,10 @@ determine the action to perform." (§3.3.1)
   stores it too, with the last planned action repeated (its segment index is then ``T``).
 * Distance: weighted Euclidean, positions x100 [1/m], velocities x10 [s/m] (thesis: "distances
   around 1 for reasonably close data points"), plus the pair's discount penalty.
+* Local feedback (optional, ``docs/library_policy.md``): a trajectory may carry one gain
+  ``K_k (2, 4)`` per segment (:mod:`stack.library.feedback`); a :class:`LibraryPolicy` with
+  ``feedback=True`` then returns ``clip(u_k - K_k (x - x_k))`` for the nearest pair ``k``.
+  Trajectories without gains have zero gains (the plain thesis policy).
 * Discounts (§3.3.1, "an additional discount parameter to each trajectory segment"): after a failed
   trial the segments the policy selected are discounted, which *adds* ``amount`` (default 0.5, in
   weighted-distance units: 5 mm of position or 0.05 m/s of velocity) to their distance in the
@@ -28,7 +32,7 @@ draws each action at the position it was planned for).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -105,6 +109,7 @@ class StoredTrajectory:
         label: where it came from (free text, e.g. ``"astar from start"``, ``"trial 7 failure"``).
         first_pair: pair id of its segment 0; its pairs are ``first_pair .. first_pair + n_pairs - 1``.
         n_pairs: ``T`` (``T + 1`` with ``include_final_state``).
+        gains: ``(T, 2, 4)`` local feedback gains [N/m, N s/m], or ``None``.
     """
 
     trajectory_id: int
@@ -114,6 +119,7 @@ class StoredTrajectory:
     label: str
     first_pair: int
     n_pairs: int
+    gains: np.ndarray | None = None
 
     @property
     def pairs(self) -> np.ndarray:
@@ -160,8 +166,9 @@ class Lookup:
         penalty: the pair's discount penalty at lookup time.
         query: the state looked up ``(4,)`` [m, m/s].
         stored_state: the stored state of the pair ``(4,)`` [m, m/s].
-        action: the planned action returned ``(2,)`` [N].
+        action: the planned action ``(2,)`` [N] of the pair.
         t_s: observation time [s] (``nan`` for lookups outside a policy).
+        gain: the pair's local feedback gain ``(2, 4)`` (zeros when its trajectory has none).
     """
 
     pair: int
@@ -174,6 +181,7 @@ class Lookup:
     stored_state: np.ndarray
     action: np.ndarray
     t_s: float = math.nan
+    gain: np.ndarray | None = None
 
     @property
     def position(self) -> np.ndarray:
@@ -235,6 +243,7 @@ class TrajectoryLibrary:
         self._traj_of = _Column((), np.int64)
         self._seg_of = _Column((), np.int64)
         self._time_of = _Column((), np.float64)
+        self._gains = _Column((2, 4), np.float64)
 
     # ------------------------------------------------------------------ contents
     @property
@@ -304,6 +313,7 @@ class TrajectoryLibrary:
         *,
         times: object | None = None,
         label: str = "",
+        gains: object | None = None,
     ) -> int:
         """Store a trajectory; returns its id.
 
@@ -312,6 +322,7 @@ class TrajectoryLibrary:
             actions: ``(T, 2)`` planned forces [N].
             times: ``(T+1,)`` non-decreasing [s]; default ``k / 30``.
             label: origin of the trajectory (free text).
+            gains: ``(T, 2, 4)`` local feedback gains (:mod:`stack.library.feedback`), or None.
         """
         s = np.asarray(states, dtype=np.float64)
         a = np.asarray(actions, dtype=np.float64)
@@ -336,6 +347,14 @@ class TrajectoryLibrary:
                 raise InvalidInputError("times", "must be finite and non-decreasing")
         if not isinstance(label, str):
             raise InvalidInputError("label", "must be a string", label)
+        if gains is not None:
+            g = np.asarray(gains, dtype=np.float64)
+            if g.shape != (T, 2, 4):
+                raise InvalidInputError("gains", f"must have shape ({T}, 2, 4): one gain per action", g.shape)
+            if not np.all(np.isfinite(g)):
+                raise InvalidInputError("gains", "must be finite")
+        else:
+            g = None
 
         n_pairs = T + 1 if self.config.include_final_state else T
         pair_actions = np.vstack([a, a[-1:]]) if self.config.include_final_state else a
@@ -345,13 +364,31 @@ class TrajectoryLibrary:
         self._traj_of.extend(np.full(n_pairs, tid, dtype=np.int64))
         self._seg_of.extend(np.arange(n_pairs, dtype=np.int64))
         self._time_of.extend(t[:n_pairs])
+        pair_gains = np.zeros((n_pairs, 2, 4)) if g is None else (np.concatenate([g, g[-1:]]) if n_pairs > T else g)
+        self._gains.extend(pair_gains)
         self._trajectories.append(
             StoredTrajectory(
                 trajectory_id=tid, states=_frozen(s), actions=_frozen(a), times=_frozen(t), label=label,
-                first_pair=first, n_pairs=n_pairs,
+                first_pair=first, n_pairs=n_pairs, gains=None if g is None else _frozen(g),
             )
         )
         return tid
+
+    def set_gains(self, trajectory_id: int, gains: object | None) -> None:
+        """Give trajectory ``trajectory_id`` local feedback gains ``(T, 2, 4)`` (``None``: remove
+        them), e.g. for a library loaded from a file written without them."""
+        traj = self.trajectory(trajectory_id)
+        T = traj.actions.shape[0]
+        if gains is None:
+            g = None
+            pair_gains = np.zeros((traj.n_pairs, 2, 4))
+        else:
+            g = np.asarray(gains, dtype=np.float64)
+            if g.shape != (T, 2, 4) or not np.all(np.isfinite(g)):
+                raise InvalidInputError("gains", f"must be finite with shape ({T}, 2, 4)", g.shape)
+            pair_gains = np.concatenate([g, g[-1:]]) if traj.n_pairs > T else g
+        self._gains.view[traj.first_pair : traj.first_pair + traj.n_pairs] = pair_gains
+        self._trajectories[traj.trajectory_id] = replace(traj, gains=None if g is None else _frozen(g))
 
     def add_trace(self, trace: Trace, *, label: str = "") -> int:
         """Store the states (true states when recorded), actions and times of a recorded
@@ -419,6 +456,7 @@ class TrajectoryLibrary:
             stored_state=self._index.points(p)[0],
             action=self._actions.view[p].copy(),
             t_s=float(t_s),
+            gain=self._gains.view[p].copy(),
         )
 
     def action_for(self, state: object) -> np.ndarray:
@@ -451,7 +489,10 @@ class TrajectoryLibrary:
 class LibraryPolicy:
     """The trajectory library as a policy: observation -> planned action of the nearest pair.
 
-    Uses ``observation.state`` (what the controller sees). Every call is recorded in
+    Uses ``observation.state`` (what the controller sees). With ``feedback=True`` the action is the
+    nearest pair's planned action plus its local linear correction, ``u_k - K_k (x - x_k)``,
+    clipped per axis to ``[-max_force_n, max_force_n]`` (:mod:`stack.library.feedback`); pairs
+    without gains give their planned action unchanged. Every call is recorded in
     :attr:`history` (and the latest in :attr:`last_lookup`) so that, after a failed trial, the
     segments selected leading up to the failure can be discounted
     (``library.discount_segments(policy.used_pairs())``, §3.3.1). The library may grow between
@@ -460,13 +501,22 @@ class LibraryPolicy:
     Args:
         library: the library to look up.
         record: keep the full :attr:`history` (``last_lookup`` is always kept).
+        feedback: add the nearest pair's local feedback correction.
+        max_force_n: per-axis bound of the corrected force [N] (used with ``feedback``).
     """
 
-    def __init__(self, library: TrajectoryLibrary, *, record: bool = True) -> None:
+    def __init__(self, library: TrajectoryLibrary, *, record: bool = True, feedback: bool = False,
+                 max_force_n: float = 0.007) -> None:
         if not isinstance(library, TrajectoryLibrary):
             raise InvalidInputError("library", "must be a TrajectoryLibrary", type(library).__name__)
+        if not isinstance(feedback, bool):
+            raise InvalidInputError("feedback", "must be a bool", feedback)
+        if isinstance(max_force_n, bool) or not (math.isfinite(max_force_n) and max_force_n > 0):
+            raise InvalidInputError("max_force_n", "must be a positive finite number", max_force_n)
         self.library = library
         self.record = bool(record)
+        self.feedback = feedback
+        self.max_force_n = float(max_force_n)
         self.history: list[Lookup] = []
         self.last_lookup: Lookup | None = None
 
@@ -475,7 +525,10 @@ class LibraryPolicy:
         self.last_lookup = look
         if self.record:
             self.history.append(look)
-        return look.action.copy()
+        if not self.feedback:
+            return look.action.copy()
+        correction = look.gain @ (look.query - look.stored_state)
+        return np.clip(look.action - correction, -self.max_force_n, self.max_force_n)
 
     def reset(self) -> None:
         """Forget the recorded lookups (call between episodes)."""

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["DEFAULT_NOISE_SCALE", "LEARNING_SETUPS", "learning_setup"]
+__all__ = ["DEFAULT_NOISE_SCALE", "DEFAULT_POLICY", "POLICIES", "LEARNING_SETUPS", "learning_setup"]
 
 #: Force-noise scale [N per m/s] of the learning experiments (thesis fig. 3.4): the std of the
 #: Gaussian noise on each force component is this times the marble's speed. At this level the first
@@ -10,15 +10,24 @@ __all__ = ["DEFAULT_NOISE_SCALE", "LEARNING_SETUPS", "learning_setup"]
 #: library's feedback is what makes the difference.
 DEFAULT_NOISE_SCALE = 0.01
 
+#: The library policies: ``"feedback"`` = the nearest stored state's action plus its local
+#: linear (TVLQR) correction (:mod:`stack.library.feedback`, docs/library_policy.md);
+#: ``"nearest"`` = the thesis' plain nearest-neighbour action (§3.3.1).
+POLICIES = ("feedback", "nearest")
+
+#: The policy of the learning experiments (fig. 3.4), ``stack maze learn`` and the demo. The
+#: plain thesis policy stays available (``--policy nearest``) and fig. 3.4 reports both.
+DEFAULT_POLICY = "feedback"
+
 #: Planner settings of the learning experiments per registered maze: the speed bound of planned
 #: trajectories [m/s] and the A* hole-cost weight [m^2]. Maze A (few holes): slow plans that keep
 #: well away from holes (0.15 m/s, 4e-4). Maze B (36 holes, a hole within ~7 mm of every route):
-#: a strong hole cost makes every step expensive and A* degenerates to uniform-cost search, and
-#: a low speed bound prunes the multiplier's successors, so it uses 0.3 m/s and 1e-4 (the A*
-#: default). Any other maze uses the maze B setting. Chosen by the sweeps in docs/maze_learning.md.
+#: 0.2 m/s and 1e-4 (the A* default); a stronger hole cost makes every step expensive and A*
+#: degenerates to uniform-cost search. Any other maze uses 0.3 m/s and 1e-4. Chosen by the sweeps
+#: in docs/maze_learning.md.
 LEARNING_SETUPS: dict[str, dict[str, float]] = {
     "maze_a": {"max_speed_m_s": 0.15, "hole_cost_weight_m2": 4e-4},
-    "maze_b": {"max_speed_m_s": 0.3, "hole_cost_weight_m2": 1e-4},
+    "maze_b": {"max_speed_m_s": 0.2, "hole_cost_weight_m2": 1e-4},
 }
 _FALLBACK = {"max_speed_m_s": 0.3, "hole_cost_weight_m2": 1e-4}
 

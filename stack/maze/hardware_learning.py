@@ -172,34 +172,23 @@ class ModelUpdateLearner(LibraryLearner):
         self.model_history: list[dict] = []
 
     # ---------------------------------------------------------------- planning
-    def plan_from(self, state: np.ndarray, *, origin: str) -> bool:
-        """Plan on the learned model from ``state`` (4-d observation or extended) and add it."""
+    def planning_problem(self, state: np.ndarray):
+        """The problem on the learned model from ``state`` (4-d observation or extended)."""
         s = np.asarray(state, dtype=np.float64).reshape(-1)
         if s.shape[0] == self.model.state_dim and s.shape[0] > 4:
             start = s
         else:
             start = self.model.augment(s, self.recorder.commands_before(state))
-        try:
-            if isinstance(self.planner, ExtendedStateAStar):
-                problem = learned_problem(self.maze, self.model, start=start, config=self.config.planning)
-            else:  # other planners (OMPL) plan in (x, y, dx, dy): the settled-actuator response
-                problem = maze_problem(self.maze, start=start[0:4], config=self.config.planning, model=self.model)
-        except InvalidInputError:
-            return False  # e.g. a noisy observation overlapping a wall
-        self.plans_attempted += 1
-        result = self.planner.plan(problem, budget=self.config.plan_budget,
-                                   time_limit_s=self.config.plan_time_limit_s, seed=int(self._rng.integers(2**31)))
-        self.plan_time_s += result.plan_time_s
-        if not result.found or result.actions.shape[0] == 0:
-            return False
-        self.plans_found += 1
-        states4 = np.ascontiguousarray(result.states[:, 0:4])
-        tid = self.library.add_trajectory(states4, result.actions, times=result.times, label=origin)
+        if isinstance(self.planner, ExtendedStateAStar):
+            return learned_problem(self.maze, self.model, start=start, config=self.config.planning)
+        # other planners (OMPL) plan in (x, y, dx, dy): the settled-actuator response
+        return maze_problem(self.maze, start=start[0:4], config=self.config.planning, model=self.model)
+
+    def store_plan(self, result, *, origin: str) -> int:
+        """As :meth:`LibraryLearner.store_plan`, keeping the plan's extended states too."""
+        tid = super().store_plan(result, origin=origin)
         self.extended_plans[tid] = np.array(result.states)
-        if self.sink is not None:
-            self.sink.trajectory_added(trajectory_id=tid, states=states4, actions=result.actions,
-                                       times=result.times, origin=origin, planner=self.planner.name)
-        return True
+        return tid
 
     def initialise(self) -> int:
         """As :meth:`LibraryLearner.initialise`, perturbing the first plan's extended states."""
@@ -280,6 +269,7 @@ def make_model_update_learner(
     learning_config: LearningConfig | None = None,
     update: ModelUpdateConfig | None = None,
     run_label: str = "run",
+    policy: str = "nearest",
 ) -> ModelUpdateLearner:
     """A :class:`ModelUpdateLearner` with the experiments' planner and settings for ``maze``
     (:func:`stack.maze.experiment.learning_components`).
@@ -287,9 +277,10 @@ def make_model_update_learner(
     With a ``store``: the library (and its discounts) and the model's triplets are loaded from it
     unless ``library`` is given, every new trajectory and discount is written through (a
     :class:`StoreSink`, unless ``sink`` is given) and every run's triplets are appended, so a
-    learner made again on the same file continues where the last one stopped.
+    learner made again on the same file continues where the last one stopped. ``policy`` (used
+    without ``learning_config``): ``"nearest"`` (fig. 3.6's thesis policy) or ``"feedback"``.
     """
-    default_planner, default_config = learning_components(maze, seed=seed)
+    default_planner, default_config = learning_components(maze, seed=seed, policy=policy)
     planner = planner if planner is not None else default_planner
     config = learning_config if learning_config is not None else default_config
     triplets = None
@@ -322,6 +313,8 @@ class HardwareSequenceConfig:
             hardware experiment).
         model_config: the update's settings (mode etc.).
         update: how the learner uses it (re-plan at the first fit, ...).
+        policy: the library policy (``"nearest"``: the thesis' plain lookup, what fig. 3.6 was
+            measured with; ``"feedback"``: with local TVLQR gains, docs/library_policy.md).
     """
 
     runs: int = 100
@@ -329,6 +322,7 @@ class HardwareSequenceConfig:
     model_update: bool = True
     model_config: LearnedModelConfig = LearnedModelConfig()
     update: ModelUpdateConfig = ModelUpdateConfig()
+    policy: str = "nearest"
 
 
 def run_hardware_sequence(maze: Maze, config: HardwareSequenceConfig, *, library_path: Path | None = None,
@@ -349,9 +343,10 @@ def run_hardware_sequence(maze: Maze, config: HardwareSequenceConfig, *, library
             learner: LibraryLearner = make_model_update_learner(
                 maze, plant, seed=config.seed, store=store, model_config=config.model_config,
                 library=TrajectoryLibrary(), sink=StoreSink(store) if store is not None else None,
-                update=config.update, run_label=f"seed{config.seed}")
+                update=config.update, run_label=f"seed{config.seed}",
+                learning_config=learning_components(maze, seed=config.seed, policy=config.policy)[1])
         else:
-            planner, lcfg = learning_components(maze, seed=config.seed)
+            planner, lcfg = learning_components(maze, seed=config.seed, policy=config.policy)
             learner = LibraryLearner(maze, plant, planner, TrajectoryLibrary(), lcfg,
                                      sink=StoreSink(store) if store is not None else None)
         records: list[RunRecord] = []
@@ -371,6 +366,7 @@ def run_hardware_sequence(maze: Maze, config: HardwareSequenceConfig, *, library
     out: dict[str, Any] = {
         "seed": config.seed,
         "model_update": config.model_update,
+        "policy": config.policy,
         "mode": config.model_config.mode if config.model_update else None,
         "successes": [int(r.success) for r in records],
         "outcomes": [r.outcome for r in records],

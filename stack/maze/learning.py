@@ -24,8 +24,10 @@ from typing import Protocol
 
 import numpy as np
 
-from planners.problem import Planner
+from planners.model import BatchModel
+from planners.problem import PlanResult, Planner, PlanningProblem
 from stack.errors import InvalidInputError
+from stack.library.feedback import FeedbackConfig, trajectory_gains
 from stack.library.policy import LibraryPolicy, TrajectoryLibrary
 from stack.maze.defaults import DEFAULT_NOISE_SCALE
 from stack.maze.layout import Maze
@@ -57,6 +59,10 @@ class LearningConfig:
         max_backtracks: planning attempts after a failure.
         plan_budget: planner work budget per trajectory (A* expansions).
         plan_time_limit_s: wall-clock safety limit per plan [s].
+        feedback: local feedback gains stored with every new trajectory and used by the policy
+            (:mod:`stack.library.feedback`; ``None`` = the thesis' plain nearest-neighbour policy).
+            The experiments of fig. 3.4 use :class:`~stack.library.feedback.FeedbackConfig`'s
+            defaults (docs/maze_learning.md).
         planning: the planning problem's settings (control period, force bounds, and the speed
             bound 0.3 m/s of planned trajectories: thesis §3.3.1 "typical velocities are around
             0.1 m/s"; faster plans are not robust to the speed-scaled noise). Per-maze
@@ -78,8 +84,11 @@ class LearningConfig:
     plan_budget: int = 20_000
     plan_time_limit_s: float = 20.0
     planning: MazePlanningConfig = MazePlanningConfig(max_speed_m_s=0.3)
+    feedback: FeedbackConfig | None = None
 
     def __post_init__(self) -> None:
+        if self.feedback is not None and not isinstance(self.feedback, FeedbackConfig):
+            raise InvalidInputError("feedback", "must be a FeedbackConfig or None", type(self.feedback).__name__)
         for name in ("run_time_limit_s", "no_progress_window_s", "plan_time_limit_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -95,7 +104,7 @@ class LibrarySink(Protocol):
     """Receives every change to the library (e.g. the SQLite store of stored behaviours)."""
 
     def trajectory_added(self, *, trajectory_id: int, states: np.ndarray, actions: np.ndarray,
-                         times: np.ndarray, origin: str, planner: str) -> None: ...
+                         times: np.ndarray, origin: str, planner: str, gains: np.ndarray | None = None) -> None: ...
 
     def segments_discounted(self, *, trajectory_ids: np.ndarray, segments: np.ndarray, amount: float) -> None: ...
 
@@ -117,7 +126,11 @@ class RunRecord:
 
 
 class LibraryLearner:
-    """Runs starts in sequence on a plant, growing ``library`` (thesis §3.3.1)."""
+    """Runs starts in sequence on a plant, growing ``library`` (thesis §3.3.1).
+
+    ``feedback_model`` is the deterministic model the local feedback gains are linearised on
+    (with ``config.feedback``); default: the noise-free analytic simulator of ``maze``.
+    """
 
     def __init__(
         self,
@@ -128,6 +141,7 @@ class LibraryLearner:
         config: LearningConfig | None = None,
         *,
         sink: LibrarySink | None = None,
+        feedback_model: BatchModel | None = None,
     ) -> None:
         self.maze = maze
         self.plant = plant
@@ -135,7 +149,16 @@ class LibraryLearner:
         self.library = library
         self.config = config if config is not None else LearningConfig()
         self.sink = sink
-        self.policy = LibraryPolicy(library)
+        fb = self.config.feedback
+        if fb is not None and feedback_model is None:
+            from stack.maze.physics import MazeModel  # noise-free analytic model
+
+            feedback_model = MazeModel(maze)
+        self.feedback_model = feedback_model
+        self.policy = LibraryPolicy(library, feedback=fb is not None,
+                                    max_force_n=fb.max_force_n if fb is not None else 0.007)
+        if fb is not None:
+            self.ensure_gains()
         self._rng = np.random.default_rng(self.config.seed)
         self._progress = goal_distance_field(maze)
         self.plan_time_s = 0.0
@@ -144,12 +167,17 @@ class LibraryLearner:
         self.runs_done = 0
 
     # ---------------------------------------------------------------- planning
+    def planning_problem(self, state: np.ndarray) -> PlanningProblem:
+        """The planning problem from ``state`` (raises :class:`InvalidInputError` for an illegal
+        start, e.g. a noisy observation overlapping a wall). Subclasses plan on other models."""
+        return maze_problem(self.maze, start=np.asarray(state, dtype=np.float64), config=self.config.planning)
+
     def plan_from(self, state: np.ndarray, *, origin: str) -> bool:
         """Plan from ``state`` and add the trajectory; False when no plan was found."""
         try:
-            problem = maze_problem(self.maze, start=np.asarray(state, dtype=np.float64), config=self.config.planning)
+            problem = self.planning_problem(state)
         except InvalidInputError:
-            return False  # e.g. a noisy observation overlapping a wall
+            return False
         self.plans_attempted += 1
         result = self.planner.plan(problem, budget=self.config.plan_budget,
                                    time_limit_s=self.config.plan_time_limit_s, seed=int(self._rng.integers(2**31)))
@@ -157,11 +185,37 @@ class LibraryLearner:
         if not result.found or result.actions.shape[0] == 0:
             return False
         self.plans_found += 1
-        tid = self.library.add_trajectory(result.states, result.actions, times=result.times, label=origin)
-        if self.sink is not None:
-            self.sink.trajectory_added(trajectory_id=tid, states=result.states, actions=result.actions,
-                                       times=result.times, origin=origin, planner=self.planner.name)
+        self.store_plan(result, origin=origin)
         return True
+
+    def ensure_gains(self) -> int:
+        """Compute the feedback gains of library trajectories that have none (e.g. loaded from a
+        file written by the plain policy; in memory only). Returns how many were computed."""
+        if self.config.feedback is None:
+            return 0
+        done = 0
+        for traj in self.library.trajectories:
+            if traj.gains is None:
+                self.library.set_gains(traj.trajectory_id, trajectory_gains(
+                    self.feedback_model, traj.states, traj.actions, dt_s=self.plant.control_period_s,
+                    config=self.config.feedback))
+                done += 1
+        return done
+
+    def store_plan(self, result: PlanResult, *, origin: str) -> int:
+        """Add a found plan to the library (its ``(x, y, dx, dy)`` part, with feedback gains when
+        configured) and to the sink; returns the trajectory id."""
+        states = np.ascontiguousarray(np.asarray(result.states, dtype=np.float64)[:, 0:4])
+        actions = np.asarray(result.actions, dtype=np.float64)
+        gains = None
+        if self.config.feedback is not None:
+            gains = trajectory_gains(self.feedback_model, states, actions, dt_s=self.plant.control_period_s,
+                                     config=self.config.feedback)
+        tid = self.library.add_trajectory(states, actions, times=result.times, label=origin, gains=gains)
+        if self.sink is not None:
+            self.sink.trajectory_added(trajectory_id=tid, states=states, actions=actions, times=result.times,
+                                       origin=origin, planner=self.planner.name, gains=gains)
+        return tid
 
     def _discount(self, pairs: np.ndarray) -> None:
         pairs = np.unique(np.asarray(pairs, dtype=np.int64))

@@ -70,10 +70,13 @@ def save_learning_curves(
     path: str | Path,
     *,
     reference: dict[str, str] | None = None,
+    baseline: dict[str, Sequence[Sequence[int]]] | None = None,
+    baseline_label: str = "baseline (mean)",
     dpi: int = 130,
 ) -> Path:
     """Fig. 3.4: successes per 10 starts against starts, one panel per maze, one line per sequence
-    plus the mean. ``curves[maze] = [successes of sequence 1, ...]``."""
+    plus the mean. ``curves[maze] = [successes of sequence 1, ...]``; ``baseline`` (same layout,
+    e.g. another policy) adds its mean as a dashed line."""
     fig = Figure(figsize=(5.2 * len(curves), 3.6), layout="constrained")
     FigureCanvasAgg(fig)
     for i, (name, sequences) in enumerate(curves.items()):
@@ -84,6 +87,11 @@ def save_learning_curves(
         for k, b in enumerate(blocks):
             ax.plot(x, b[:m], marker="o", markersize=3, linewidth=1, alpha=0.6, label=f"sequence {k + 1}")
         ax.plot(x, np.mean([b[:m] for b in blocks], axis=0), color="black", linewidth=2, label="mean")
+        if baseline and baseline.get(name):
+            other = [per_ten(s) for s in baseline[name]]
+            mb = min(len(b) for b in other)
+            ax.plot((np.arange(mb) + 1) * 10, np.mean([b[:mb] for b in other], axis=0), color="0.45",
+                    linestyle="--", linewidth=1.6, label=baseline_label)
         ax.set_ylim(-0.3, 10.3)
         ax.set_xlabel("starts")
         ax.set_ylabel("successes in 10 starts")

@@ -34,8 +34,9 @@ def load_library(store: BehaviorStore, *, config: LibraryConfig | None = None) -
     ids: dict[int, int] = {}
     for behavior in store.behaviors(kind="trajectory"):
         a = behavior.arrays
+        gains = np.array(a["gains"]) if "gains" in a else None
         tid = library.add_trajectory(np.array(a["states"]), np.array(a["actions"]), times=np.array(a["times"]),
-                                     label=behavior.origin)
+                                     label=behavior.origin, gains=gains)
         ids[tid] = behavior.id
     by_store = {sid: tid for tid, sid in ids.items()}
     discounts = store.discounts()
@@ -58,10 +59,13 @@ class StoreSink:
         self.ids = dict(ids or {})
 
     def trajectory_added(self, *, trajectory_id: int, states: np.ndarray, actions: np.ndarray,
-                         times: np.ndarray, origin: str, planner: str) -> None:
+                         times: np.ndarray, origin: str, planner: str, gains: np.ndarray | None = None) -> None:
+        arrays = {"states": states, "actions": actions, "times": times}
+        if gains is not None:
+            arrays["gains"] = gains
         self.ids[trajectory_id] = self.store.add_behavior(
             kind="trajectory", planner=planner, origin=origin,
-            arrays={"states": states, "actions": actions, "times": times},
+            arrays=arrays,
             meta={"library_trajectory_id": int(trajectory_id)},
         )
 

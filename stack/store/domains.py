@@ -193,6 +193,8 @@ _MAZE = DomainSpec(
     ),
     known=(
         ArraySpec("observations", ("T+1", MAZE_STATE_DIM), doc="what the controller saw, if recorded"),
+        ArraySpec("gains", ("T", MAZE_ACTION_DIM, MAZE_STATE_DIM),
+                  doc="local feedback gains K_k [N/m, N s/m]: force actions[k] - K_k (x - states[k])"),
     ),
     min_dims={"T": 1},
     # Segment k is states[k] -> states[k+1] under actions[k] (the policy's state-action pair k).
