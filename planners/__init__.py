@@ -15,4 +15,19 @@ __all__ = [
     "STATUS_RUNNING",
     "STATUS_GOAL",
     "STATUS_FAILED",
+    "GeneralizedPolicyIteration",
+    "GPIStats",
+    "generalized_policy_iteration",
+    "value_iteration_informed",
 ]
+
+# Imported on first use (numba kernels and scipy load in ~0.5 s): ``planners.GeneralizedPolicyIteration``.
+_LAZY_DP = ("GeneralizedPolicyIteration", "GPIStats", "generalized_policy_iteration", "value_iteration_informed")
+
+
+def __getattr__(name: str):
+    if name in _LAZY_DP:
+        from planners import dp
+
+        return getattr(dp, name)
+    raise AttributeError(f"module 'planners' has no attribute {name!r}")

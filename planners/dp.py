@@ -24,6 +24,16 @@ states) interpolate, add the reward and take the max over actions in one pass.
 **Backups** are counted by a :class:`BackupCounter`: one state evaluated under one action is one
 backup, so a value-iteration sweep adds ``n_states * n_actions``, a policy-evaluation sweep
 ``n_states`` and :func:`action_values` on ``m`` states ``m * n_actions``. See ``docs/dp.md``.
+
+**Generalized policy iteration** (:class:`GeneralizedPolicyIteration`, §2.3.3): policy-evaluation
+sweeps on the current policy; in a small random fraction of the states a full backup (eq. 2.1)
+whose policy change is accepted only where the new action's successor is *informed*, i.e. its
+value has come from the goal. The flag is carried as a *goal weight* ``G`` in [0, 1] propagated
+with the values: 1 for a transition into the goal, 0 into a hole, and at an interpolated successor
+the same multilinear interpolation of the corners' ``G`` as of their values (the share of the
+successor's value that traces back to the goal rather than to the initial values or a hole);
+informed means ``G >= informed_threshold`` (default 0.5). :func:`value_iteration_informed`
+propagates ``G`` along value iteration's maximising action.
 """
 
 from __future__ import annotations
@@ -36,7 +46,7 @@ import numba as nb
 import numpy as np
 import scipy.sparse as sp
 
-from planners.model import STATUS_RUNNING, BatchModel
+from planners.model import STATUS_GOAL, STATUS_RUNNING, BatchModel
 
 __all__ = [
     "RegularGrid",
@@ -51,6 +61,14 @@ __all__ = [
     "PolicyTable",
     "corner_weights",
     "MAX_FUSED_DIM",
+    "successor_goal_weights",
+    "informed_mask",
+    "value_iteration_informed",
+    "GPIStats",
+    "GeneralizedPolicyIteration",
+    "generalized_policy_iteration",
+    "DEFAULT_FULL_BACKUP_FRACTION",
+    "DEFAULT_INFORMED_THRESHOLD",
 ]
 
 #: The fused kernels handle grids of up to this many dimensions (lower ones are padded).
@@ -804,3 +822,409 @@ class GridValueFunction:
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         return self.grid.interpolate(self.values, points)
+
+
+
+# ==================================================== informed flags and generalized policy iteration
+#: Fraction of the states given a full backup in every sweep of GPI (issue 4: 0.5 %).
+DEFAULT_FULL_BACKUP_FRACTION = 0.005
+#: A state is informed when at least this much of its value's weight has come from the goal.
+DEFAULT_INFORMED_THRESHOLD = 0.5
+# Goal weights are compared with ``threshold * (1 - _INFORMED_RTOL)`` (rounding noise).
+_INFORMED_RTOL = 1e-9
+
+
+@nb.njit(cache=True, inline="always", fastmath=_FP)
+def _gw(G, gtab, base, frac, s, a, s0, s1, s2, s3):
+    """Goal weight of the successor of ``(s, a)``: ``gtab[status]`` for a terminal transition
+    (1 goal, 0 hole), else the multilinear interpolation of the node goal weights ``G``."""
+    b = base[s, a]
+    if b < 0:
+        return gtab[-b]
+    return _interp4(
+        G, np.int64(b), s0, s1, s2, s3,
+        np.float64(frac[s, a, 0]), np.float64(frac[s, a, 1]), np.float64(frac[s, a, 2]), np.float64(frac[s, a, 3]),
+    )
+
+
+@nb.njit(cache=True, fastmath=_FP)
+def _pe_gw_rows(pbase, pfrac, rtab, gtab, strides, V, G, out, out_g, lo, hi):
+    s0, s1, s2, s3 = strides[0], strides[1], strides[2], strides[3]
+    for s in range(lo, hi):
+        b = pbase[s]
+        if b < 0:
+            out[s] = rtab[-b]
+            out_g[s] = gtab[-b]
+        else:
+            bb = np.int64(b)
+            t0, t1 = np.float64(pfrac[s, 0]), np.float64(pfrac[s, 1])
+            t2, t3 = np.float64(pfrac[s, 2]), np.float64(pfrac[s, 3])
+            out[s] = rtab[0] + _interp4(V, bb, s0, s1, s2, s3, t0, t1, t2, t3)
+            out_g[s] = _interp4(G, bb, s0, s1, s2, s3, t0, t1, t2, t3)
+
+
+@nb.njit(cache=True, parallel=True)
+def _pe_gw_par(pbase, pfrac, rtab, gtab, strides, V, G, out, out_g, chunk):
+    n = pbase.shape[0]
+    for c in nb.prange((n + chunk - 1) // chunk):
+        _pe_gw_rows(pbase, pfrac, rtab, gtab, strides, V, G, out, out_g, c * chunk, min(n, (c + 1) * chunk))
+
+
+def _pe_gw_sweep(pbase, pfrac, rtab, gtab, strides, V, G, out, out_g) -> None:
+    """One synchronous policy-evaluation sweep that also propagates the goal weights."""
+    n = pbase.shape[0]
+    if n >= _PARALLEL_MIN_WORK:
+        _pe_gw_par(pbase, pfrac, rtab, gtab, strides, V, G, out, out_g, _CHUNK_ROWS)
+    else:
+        _pe_gw_rows(pbase, pfrac, rtab, gtab, strides, V, G, out, out_g, 0, n)
+
+
+@nb.njit(cache=True, fastmath=_FP)
+def _vi_gw_rows(base, frac, rtab, gtab, strides, V, G, out, out_g, policy, lo, hi):
+    n_actions = base.shape[1]
+    s0, s1, s2, s3 = strides[0], strides[1], strides[2], strides[3]
+    for s in range(lo, hi):
+        best = -np.inf
+        besta = 0
+        for a in range(n_actions):
+            q = _q(V, base, frac, rtab, s, a, s0, s1, s2, s3)
+            if q > best:
+                best = q
+                besta = a
+        out[s] = best
+        policy[s] = besta
+        out_g[s] = _gw(G, gtab, base, frac, s, besta, s0, s1, s2, s3)
+
+
+@nb.njit(cache=True, parallel=True)
+def _vi_gw_par(base, frac, rtab, gtab, strides, V, G, out, out_g, policy, chunk):
+    n = base.shape[0]
+    for c in nb.prange((n + chunk - 1) // chunk):
+        _vi_gw_rows(base, frac, rtab, gtab, strides, V, G, out, out_g, policy, c * chunk, min(n, (c + 1) * chunk))
+
+
+def _vi_gw_sweep(base, frac, rtab, gtab, strides, V, G, out, out_g, policy) -> None:
+    n = base.shape[0]
+    if n * base.shape[1] >= _PARALLEL_MIN_WORK:
+        _vi_gw_par(base, frac, rtab, gtab, strides, V, G, out, out_g, policy, _CHUNK_ROWS)
+    else:
+        _vi_gw_rows(base, frac, rtab, gtab, strides, V, G, out, out_g, policy, 0, n)
+
+
+@nb.njit(cache=True, fastmath=_FP)
+def _gw_rows(base, frac, gtab, strides, G, rows, acts, out):
+    s0, s1, s2, s3 = strides[0], strides[1], strides[2], strides[3]
+    for i in range(rows.shape[0]):
+        out[i] = _gw(G, gtab, base, frac, rows[i], acts[i], s0, s1, s2, s3)
+
+
+# Outcome codes of a GPI full backup.
+_KEPT, _CHANGED, _REJECTED = 0, 1, 2
+
+
+@nb.njit(cache=True, fastmath=_FP)
+def _gpi_full_rows(base, frac, rtab, gtab, strides, V, G, rows, policy, pbase, pfrac, out, out_g, gmin, codes):
+    """Full backups (eq. 2.1, from the same ``V`` as the sweep) in ``rows``. The maximising action
+    (ties: the current one) replaces the current action only when its successor's goal weight is
+    ``>= gmin``; then the state takes that backup's value and goal weight."""
+    n_actions = base.shape[1]
+    s0, s1, s2, s3 = strides[0], strides[1], strides[2], strides[3]
+    for i in range(rows.shape[0]):
+        s = rows[i]
+        cur = policy[s]
+        best = _q(V, base, frac, rtab, s, cur, s0, s1, s2, s3)
+        besta = cur
+        for a in range(n_actions):
+            if a != cur:
+                q = _q(V, base, frac, rtab, s, a, s0, s1, s2, s3)
+                if q > best:
+                    best = q
+                    besta = a
+        if besta == cur:
+            codes[i] = _KEPT
+            continue
+        g = _gw(G, gtab, base, frac, s, besta, s0, s1, s2, s3)
+        if g >= gmin:
+            policy[s] = besta
+            pbase[s] = base[s, besta]
+            for j in range(4):
+                pfrac[s, j] = frac[s, besta, j]
+            out[s] = best
+            out_g[s] = g
+            codes[i] = _CHANGED
+        else:
+            codes[i] = _REJECTED
+
+
+def _check_threshold(threshold: float) -> float:
+    t = float(threshold)
+    if not (0.0 < t <= 1.0):
+        raise ValueError(f"informed_threshold must be in (0, 1], got {t}")
+    return t * (1.0 - _INFORMED_RTOL)
+
+
+def _goal_table(transitions: GridTransitions, informed_statuses: Sequence[int]) -> np.ndarray:
+    """``(S,)``: goal weight 1 for the terminal statuses that count as informed (the goal), 0 else."""
+    gtab = np.zeros(transitions.reward_table.shape[0])
+    for st in informed_statuses:
+        st = int(st)
+        if not 0 < st < gtab.shape[0]:
+            raise ValueError(f"informed status {st} is not a terminal status of these transitions")
+        gtab[st] = 1.0
+    return gtab
+
+
+def _initial_goal_weight(transitions: GridTransitions, goal_weight: np.ndarray | None) -> np.ndarray:
+    n = transitions.n_states
+    if goal_weight is None:
+        return np.zeros(n)
+    g = np.asarray(goal_weight).reshape(-1)
+    if g.shape != (n,):
+        raise ValueError(f"goal_weight must have shape ({n},)")
+    g = np.ascontiguousarray(g, dtype=np.float64)
+    if not ((g >= 0.0) & (g <= 1.0)).all():
+        raise ValueError("goal weights must be in [0, 1]")
+    return g.copy()
+
+
+def successor_goal_weights(
+    transitions: GridTransitions,
+    goal_weight: np.ndarray,
+    states: np.ndarray,
+    actions: np.ndarray,
+    *,
+    informed_statuses: Sequence[int] = (STATUS_GOAL,),
+) -> np.ndarray:
+    """Goal weight ``(M,)`` of the successor of each ``(states[i], actions[i])`` given the node goal
+    weights ``goal_weight (N,)`` (bool flags are taken as 0/1): 1 for a terminal transition whose
+    status is in ``informed_statuses`` (the goal), 0 for another terminal one (a hole), else the
+    multilinear interpolation of the node goal weights (the weight that the successor's
+    interpolated value puts on goal-derived values). Not a backup (nothing is counted)."""
+    gtab = _goal_table(transitions, informed_statuses)
+    g = _initial_goal_weight(transitions, goal_weight)
+    rows = np.ascontiguousarray(states, dtype=np.int64).reshape(-1)
+    acts = np.ascontiguousarray(np.broadcast_to(actions, rows.shape), dtype=np.int64)
+    if rows.size and (rows.min() < 0 or rows.max() >= transitions.n_states):
+        raise ValueError("state indices out of range")
+    if acts.size and (acts.min() < 0 or acts.max() >= transitions.n_actions):
+        raise ValueError("action indices out of range")
+    out = np.empty(rows.shape[0])
+    _gw_rows(transitions.base, transitions.frac, gtab, transitions.padded_strides(), g, rows, acts, out)
+    return out
+
+
+def informed_mask(goal_weight: np.ndarray, threshold: float = DEFAULT_INFORMED_THRESHOLD) -> np.ndarray:
+    """The informed flag: ``goal_weight >= threshold`` (relative tolerance 1e-9), ``(N,)`` bool."""
+    return np.asarray(goal_weight) >= _check_threshold(threshold)
+
+
+def value_iteration_informed(
+    transitions: GridTransitions,
+    values: np.ndarray,
+    goal_weight: np.ndarray | None = None,
+    *,
+    sweeps: int = 1,
+    counter: BackupCounter | None = None,
+    informed_statuses: Sequence[int] = (STATUS_GOAL,),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Value iteration (eq. 2.1, synchronous; the same values as :func:`value_iteration`) that
+    also propagates the goal weight along the maximising action (ties: lowest index):
+    ``G'(s) = G(s(a*))`` (:func:`successor_goal_weights`). ``goal_weight``: the initial node
+    weights (None: zeros, nothing informed). Returns ``(values, goal_weight, policy)`` of the last
+    sweep (``sweeps == 0``: copies of the inputs and the greedy policy); :func:`informed_mask` turns
+    the weights into flags. A diagnostic: a sweep takes ~1.5x as long as a plain one. Adds
+    ``N * A * sweeps`` to ``counter``."""
+    sweeps = int(sweeps)
+    if sweeps < 0:
+        raise ValueError("sweeps must be >= 0")
+    gtab = _goal_table(transitions, informed_statuses)
+    v = _check_values(transitions, values)
+    g = _initial_goal_weight(transitions, goal_weight)
+    if sweeps == 0:
+        return v.copy(), g, greedy_policy(transitions, v)[0]
+    strides = transitions.padded_strides()
+    policy = np.empty(transitions.n_states, dtype=np.int32)
+    vb = [np.empty_like(v), np.empty_like(v)]
+    gb = [np.empty_like(g), np.empty_like(g)]
+    for k in range(sweeps):
+        out, out_g = vb[k % 2], gb[k % 2]
+        _vi_gw_sweep(transitions.base, transitions.frac, transitions.reward_table, gtab, strides, v, g,
+                     out, out_g, policy)
+        v, g = out, out_g
+    if counter is not None:
+        counter.add(transitions.n_states * transitions.n_actions * sweeps)
+    return v, g, policy
+
+
+@dataclass(frozen=True)
+class GPIStats:
+    """What the full backups of generalized policy iteration did (cumulative).
+
+    Attributes:
+        sweeps: policy-evaluation sweeps done.
+        full_backups: states given a full backup (each ``n_actions`` backups).
+        changed: full backups that changed the policy (the better action's successor informed).
+        rejected: full backups whose better action led to an uninformed successor (policy kept).
+        kept: full backups where the current action was already the best (ties included).
+    """
+
+    sweeps: int = 0
+    full_backups: int = 0
+    changed: int = 0
+    rejected: int = 0
+    kept: int = 0
+
+
+class GeneralizedPolicyIteration:
+    """Generalized policy iteration with informed-only policy updates (thesis §2.3.3).
+
+    Every sweep (synchronous, from the previous sweep's values ``V`` and goal weights ``G``):
+
+    1. policy evaluation (eq. 2.2) of the current policy in every state,
+       ``V'(s) = r(s, pi(s)) + V(s(pi(s)))``, and the goal weight of that successor,
+       ``G'(s) = G(s(pi(s)))`` (:func:`successor_goal_weights`: 1 at the goal, 0 at a hole, at an
+       interpolated successor the interpolation of the corners' weights);
+    2. full backups (eq. 2.1, from the same ``V``) in ``round(full_backup_fraction * N)`` states
+       (at least one if the fraction is positive), drawn without replacement from ``rng``. The
+       maximising action ``a*`` (ties: the current action) replaces ``pi(s)`` only if its
+       successor is *informed*, ``G(s(a*)) >= informed_threshold``; then
+       ``V'(s) = r(s, a*) + V(s(a*))`` and ``G'(s) = G(s(a*))``. Otherwise the change is
+       rejected and the state keeps its action and its policy-evaluation value.
+
+    Backups (:class:`BackupCounter`): ``N`` per sweep for the evaluation plus ``n_actions`` per
+    full backup, rejected ones included. States whose value never came from the goal keep
+    uninformed values (``-k`` after ``k`` sweeps from zeros): "we do not compute the value of
+    states that cannot reach the goal".
+
+    Args:
+        transitions: the problem.
+        policy: ``(N,)`` initial action indices (copied).
+        values: ``(N,)`` initial values (None: zeros; copied).
+        goal_weight: ``(N,)`` initial goal weights in [0, 1] (None: zeros, nothing informed).
+        rng: a ``numpy.random.Generator`` or an integer seed for one (the random states).
+        full_backup_fraction: fraction of the states given a full backup per sweep, in [0, 1].
+        informed_threshold: in (0, 1]; the goal weight from which a successor is informed.
+        informed_statuses: terminal statuses that are informed (default: the goal).
+    """
+
+    def __init__(
+        self,
+        transitions: GridTransitions,
+        policy: np.ndarray,
+        values: np.ndarray | None = None,
+        goal_weight: np.ndarray | None = None,
+        *,
+        rng: np.random.Generator | int,
+        full_backup_fraction: float = DEFAULT_FULL_BACKUP_FRACTION,
+        informed_threshold: float = DEFAULT_INFORMED_THRESHOLD,
+        informed_statuses: Sequence[int] = (STATUS_GOAL,),
+    ) -> None:
+        if isinstance(rng, (int, np.integer)) and not isinstance(rng, bool):
+            rng = np.random.default_rng(int(rng))
+        if not isinstance(rng, np.random.Generator):
+            raise ValueError("rng must be a numpy.random.Generator or an integer seed")
+        f = float(full_backup_fraction)
+        if not (0.0 <= f <= 1.0):
+            raise ValueError(f"full_backup_fraction must be in [0, 1], got {f}")
+        self.transitions = transitions
+        self.rng = rng
+        self.full_backup_fraction = f
+        self.informed_threshold = float(informed_threshold)
+        self._gmin = _check_threshold(informed_threshold)
+        self._gtab = _goal_table(transitions, informed_statuses)
+        n = transitions.n_states
+        self.table = PolicyTable(transitions, policy)
+        v = np.zeros(n) if values is None else _check_values(transitions, values).copy()
+        self._v = [v, np.empty(n)]
+        self._g = [_initial_goal_weight(transitions, goal_weight), np.empty(n)]
+        self._cur = 0
+        self.n_full_per_sweep = 0 if f == 0.0 else max(1, int(round(f * n)))
+        self._codes = np.empty(self.n_full_per_sweep, dtype=np.int8)
+        self._stats = np.zeros(5, dtype=np.int64)  # sweeps, full, changed, rejected, kept
+
+    # ------------------------------------------------------------------ state
+    @property
+    def values(self) -> np.ndarray:
+        """The current values ``(N,)`` (a read-only view; copy to keep)."""
+        view = self._v[self._cur].view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def goal_weight(self) -> np.ndarray:
+        """The current goal weights ``(N,)`` in [0, 1] (a read-only view)."""
+        view = self._g[self._cur].view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def informed(self) -> np.ndarray:
+        """The current informed flags ``(N,)`` bool, ``goal_weight >= informed_threshold``."""
+        return self._g[self._cur] >= self._gmin
+
+    @property
+    def policy(self) -> np.ndarray:
+        """The current policy ``(N,)`` int32 (a read-only view)."""
+        return self.table.policy
+
+    @property
+    def stats(self) -> GPIStats:
+        return GPIStats(*(int(x) for x in self._stats))
+
+    @property
+    def backups_per_sweep(self) -> int:
+        """``N + n_full_per_sweep * A``."""
+        return self.transitions.n_states + self.n_full_per_sweep * self.transitions.n_actions
+
+    # ----------------------------------------------------------------- sweeps
+    def run(self, sweeps: int = 1, *, counter: BackupCounter | None = None) -> np.ndarray:
+        """Do ``sweeps`` sweeps; returns the current values (read-only view). Adds
+        ``sweeps * backups_per_sweep`` to ``counter``."""
+        sweeps = int(sweeps)
+        if sweeps < 0:
+            raise ValueError("sweeps must be >= 0")
+        tr = self.transitions
+        n = tr.n_states
+        strides = tr.padded_strides()
+        table = self.table
+        m = self.n_full_per_sweep
+        for _ in range(sweeps):
+            v, g = self._v[self._cur], self._g[self._cur]
+            out, out_g = self._v[1 - self._cur], self._g[1 - self._cur]
+            _pe_gw_sweep(table.base, table.frac, tr.reward_table, self._gtab, strides, v, g, out, out_g)
+            if m:
+                rows = np.sort(self.rng.choice(n, m, replace=False)).astype(np.int64)
+                _gpi_full_rows(tr.base, tr.frac, tr.reward_table, self._gtab, strides, v, g, rows,
+                               table._policy, table.base, table.frac, out, out_g, self._gmin, self._codes)
+                counts = np.bincount(self._codes, minlength=3)
+                self._stats[1] += m
+                self._stats[2] += counts[_CHANGED]
+                self._stats[3] += counts[_REJECTED]
+                self._stats[4] += counts[_KEPT]
+            self._stats[0] += 1
+            self._cur = 1 - self._cur
+            if counter is not None:
+                counter.add(n + m * tr.n_actions)
+        return self.values
+
+
+def generalized_policy_iteration(
+    transitions: GridTransitions,
+    policy: np.ndarray,
+    values: np.ndarray | None = None,
+    *,
+    sweeps: int,
+    rng: np.random.Generator | int,
+    counter: BackupCounter | None = None,
+    full_backup_fraction: float = DEFAULT_FULL_BACKUP_FRACTION,
+    informed_threshold: float = DEFAULT_INFORMED_THRESHOLD,
+    goal_weight: np.ndarray | None = None,
+    informed_statuses: Sequence[int] = (STATUS_GOAL,),
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, GPIStats]:
+    """``sweeps`` sweeps of :class:`GeneralizedPolicyIteration` from ``policy`` (and ``values``,
+    zeros when None). Returns ``(values, policy, goal_weight, stats)`` (new arrays)."""
+    gpi = GeneralizedPolicyIteration(transitions, policy, values, goal_weight, rng=rng,
+                                     full_backup_fraction=full_backup_fraction,
+                                     informed_threshold=informed_threshold, informed_statuses=informed_statuses)
+    gpi.run(sweeps, counter=counter)
+    return gpi.values.copy(), gpi.policy.copy(), gpi.goal_weight.copy(), gpi.stats

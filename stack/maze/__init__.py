@@ -19,4 +19,20 @@ __all__ = [
     "MazeObservation",
     "MazePlant",
     "Outcome",
+    "ProtocolConfig",
+    "ProtocolResult",
+    "ViSolution",
+    "run_protocol",
+    "solve_value_iteration",
 ]
+
+# Imported on first use (the DP kernels load in ~0.5 s): ``stack.maze.run_protocol`` etc.
+_LAZY_DP_PROTOCOL = ("ProtocolConfig", "ProtocolResult", "ViSolution", "run_protocol", "solve_value_iteration")
+
+
+def __getattr__(name: str):
+    if name in _LAZY_DP_PROTOCOL:
+        from stack.maze import dp_protocol
+
+        return getattr(dp_protocol, name)
+    raise AttributeError(f"module 'stack.maze' has no attribute {name!r}")

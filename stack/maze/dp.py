@@ -11,7 +11,11 @@ backup counting) are in :mod:`planners.dp`; this module sets them up for a maze:
   range; :func:`dp_actions`);
 - the analytic simulator, noise-free, at 1/60 s, as the model;
 - rewards: -1 per step, +1000 on reaching the goal and -1000 on falling into a hole, both terminal
-  (:class:`DPRewardConfig`).
+  (:class:`DPRewardConfig`);
+- generalized policy iteration (§2.3.3, :meth:`MazeDP.gpi`) with the goal as the informed status.
+
+The §2.4 measurement protocol and the cache of solved training mazes are in
+:mod:`stack.maze.dp_protocol`.
 
 See ``docs/dp.md``.
 """
@@ -26,7 +30,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planners.dp import (
+    DEFAULT_FULL_BACKUP_FRACTION,
+    DEFAULT_INFORMED_THRESHOLD,
     BackupCounter,
+    GeneralizedPolicyIteration,
     GridTransitions,
     GridValueFunction,
     RegularGrid,
@@ -35,6 +42,7 @@ from planners.dp import (
     greedy_policy,
     policy_evaluation,
     value_iteration,
+    value_iteration_informed,
 )
 from stack.errors import InvalidInputError
 from stack.maze.layout import Maze
@@ -249,6 +257,43 @@ class MazeDP:
         """``sweeps`` policy-evaluation sweeps of ``policy`` (action indices per node)."""
         v = self.initial_values() if values is None else values
         return policy_evaluation(self.transitions, policy, v, sweeps=sweeps, counter=counter, backend=backend)
+
+    def value_iteration_informed(self, values: np.ndarray | None = None, goal_weight: np.ndarray | None = None, *,
+                                 sweeps: int = 1, counter: BackupCounter | None = None
+                                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Value iteration that also propagates the goal weight (reaching the goal: 1, a hole: 0;
+        :func:`planners.dp.value_iteration_informed`). Returns ``(values, goal_weight, policy)``."""
+        v = self.initial_values() if values is None else values
+        return value_iteration_informed(self.transitions, v, goal_weight, sweeps=sweeps, counter=counter,
+                                        informed_statuses=(STATUS_GOAL,))
+
+    def gpi(self, policy: np.ndarray, values: np.ndarray | None = None, goal_weight: np.ndarray | None = None, *,
+            rng: np.random.Generator | int, full_backup_fraction: float = DEFAULT_FULL_BACKUP_FRACTION,
+            informed_threshold: float = DEFAULT_INFORMED_THRESHOLD) -> GeneralizedPolicyIteration:
+        """Generalized policy iteration (thesis §2.3.3) from ``policy`` (action indices per node)
+        and ``values`` (zeros when None); call ``.run(sweeps, counter=...)`` on the result. The goal
+        is informed, holes are not (:class:`planners.dp.GeneralizedPolicyIteration`)."""
+        for name, value in (("full_backup_fraction", full_backup_fraction), ("informed_threshold", informed_threshold)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise InvalidInputError(name, "must be a finite number", value)
+        if not 0.0 <= full_backup_fraction <= 1.0:
+            raise InvalidInputError("full_backup_fraction", "must be in [0, 1]", full_backup_fraction)
+        if not 0.0 < informed_threshold <= 1.0:
+            raise InvalidInputError("informed_threshold", "must be in (0, 1]", informed_threshold)
+        if not isinstance(rng, np.random.Generator) and (isinstance(rng, bool) or not isinstance(rng, (int, np.integer))
+                                                         or rng < 0):
+            raise InvalidInputError("rng", "must be a numpy.random.Generator or a non-negative integer seed", rng)
+        pi = np.asarray(policy)
+        if pi.shape != (self.n_states,) or not np.issubdtype(pi.dtype, np.integer) or (
+                pi.size and (pi.min() < 0 or pi.max() >= self.n_actions)):
+            raise InvalidInputError("policy", f"must be ({self.n_states},) integer action indices in "
+                                    f"[0, {self.n_actions})", pi.shape)
+        if values is not None and np.shape(values) != (self.n_states,):
+            raise InvalidInputError("values", f"must have shape ({self.n_states},)", np.shape(values))
+        return GeneralizedPolicyIteration(self.transitions, pi, values, goal_weight, rng=rng,
+                                          full_backup_fraction=float(full_backup_fraction),
+                                          informed_threshold=float(informed_threshold),
+                                          informed_statuses=(STATUS_GOAL,))
 
     def greedy_policy(self, values: np.ndarray) -> np.ndarray:
         """Greedy action index per node (not counted as backups)."""
