@@ -51,6 +51,11 @@ class AStarConfig:
         bin_velocity_m_s: pruning bin size in velocity [m/s] (12.5 mm/s).
         use_multiplier: the action multiplier (switch off to measure its effect).
         max_multiplier: cap on the multiplier (keeps one expansion's reach bounded).
+        truncate_at_bounds: a multiplied action whose path leaves the state box (e.g. the plans'
+            speed bound) after at least one period is cut at its last period inside the box
+            (the child then carries multiplier ``periods + 1``) instead of being discarded;
+            without it a speed bound discards most multiplied successors of a fast node
+            (measured in docs/benchmarks.md; ``False`` = the behaviour fig. 3.6 was measured with).
         time_check_every: expansions between wall-clock checks.
     """
 
@@ -62,6 +67,7 @@ class AStarConfig:
     bin_velocity_m_s: float = 0.0125
     use_multiplier: bool = True
     max_multiplier: int = 16
+    truncate_at_bounds: bool = True
     time_check_every: int = 64
 
     def __post_init__(self) -> None:
@@ -198,7 +204,7 @@ class AStarPlanner(Planner):
                         segment.append(trail[: n_steps[a_idx], a_idx, :].copy())
                         g = g_cost[node] + float(cost[a_idx])
                         g_cost.append(g)
-                        mult.append(min(m + 1, cfg.max_multiplier))
+                        mult.append(min(int(n_steps[a_idx]) + 1 if n_steps[a_idx] < m else m + 1, cfg.max_multiplier))
                         is_goal.append(bool(goal))
                         seg_time.append(float(duration[a_idx]))
                         h = 0.0 if goal else float(heur[j])
@@ -276,11 +282,19 @@ class AStarPlanner(Planner):
             nxt = result.states
             st = np.asarray(result.status)
             out = ((nxt < lo) | (nxt > hi)).any(axis=1) & (st != STATUS_GOAL)
-            st = np.where(out, STATUS_FAILED, st)
+            if self.config.truncate_at_bounds and j > 0:
+                # cut here: keep the periods so far (status stays running), drop this one
+                alive[idx[out]] = False
+                keep = ~out
+                idx, nxt, st = idx[keep], nxt[keep], st[keep]
+                t_step = np.asarray(result.t_s)[keep]
+            else:
+                st = np.where(out, STATUS_FAILED, st)
+                t_step = np.asarray(result.t_s)
             cur[idx] = nxt
             trail[j, idx] = nxt
             n_steps[idx] += 1
-            duration[idx] += np.asarray(result.t_s)
+            duration[idx] += t_step
             step_cost = np.full(idx.size, self.config.step_cost)
             if self.extra_cost is not None:
                 step_cost = step_cost + np.asarray(self.extra_cost(nxt), dtype=np.float64)
@@ -311,6 +325,19 @@ class AStarPlanner(Planner):
             step_cost = step_cost + extra
             bad |= np.isinf(extra)
         bad &= valid & ~goal_step
+        if self.config.truncate_at_bounds:
+            out = (((flat < lo) | (flat > hi)).any(axis=1).reshape(m, n)) & valid & ~goal_step
+            first_out = np.where(out.any(axis=0), out.argmax(axis=0), m)
+            # cut at the first period outside the box when at least one period came before it and
+            # nothing failed (hole, forbidden state) before the cut
+            first_bad = np.where(bad.any(axis=0), bad.argmax(axis=0), m)
+            cut = (first_out < n_steps) & (first_out >= 1) & (first_bad >= first_out)
+            if cut.any():
+                n_steps = np.where(cut, first_out, n_steps)
+                status = np.where(cut, 0, status)
+                duration = np.where(cut, first_out * dt, duration)
+                valid = np.arange(m)[:, None] < n_steps[None, :]
+                bad &= valid
         status = np.where(bad.any(axis=0), STATUS_FAILED, status)
         cost = np.where(valid, step_cost, 0.0).sum(axis=0)
         return trail, n_steps, status, duration, cost

@@ -6,7 +6,12 @@ Same queries for both: the maze start plus ``--starts - 1`` legal states near th
 median trajectory duration for each variant, and the speed-up (time ratio of the medians over the
 queries both solved). Target: >= 10x.
 
+Planner settings: by default each maze's learning-experiment setup (``stack.maze.defaults``: the
+speed bound of planned trajectories and the A* hole-cost weight), i.e. the queries the library
+experiments make; ``--max-speed`` overrides the speed bound on every maze.
+
     .venv/bin/python scripts/bench_astar.py [--mazes maze_a maze_b] [--starts 5] [--seed 0] [--quick]
+                                            [--max-speed 0.3] [--ompl] [--json FILE]
 """
 
 from __future__ import annotations
@@ -20,8 +25,8 @@ import numpy as np
 from planners.astar import AStarConfig
 from stack.maze import registry
 from stack.maze.geometry import MazeGeometry
-from stack.maze.learning import LearningConfig
-from stack.maze.planning import MazeAStarConfig, maze_astar, maze_problem
+from stack.maze.defaults import learning_setup
+from stack.maze.planning import MazeAStarConfig, MazePlanningConfig, maze_astar, maze_problem
 
 
 def query_states(maze, first_states: np.ndarray, n: int, rng: np.random.Generator) -> list[np.ndarray]:
@@ -46,18 +51,25 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="maze A, 2 starts")
     parser.add_argument("--ompl", action="store_true", help="also OMPL RRT / EST / KPIECE1 (tuned) on the same queries")
     parser.add_argument("--json", help="also write the numbers to this file")
+    parser.add_argument("--max-speed", type=float, default=None,
+                        help="speed bound of the plans [m/s] (default: each maze's learning setup)")
     args = parser.parse_args()
     if args.quick:
         args.mazes, args.starts = ["maze_a"], 2
-    planning = LearningConfig().planning
     rng = np.random.default_rng(args.seed)
     report = {"machine": f"{platform.machine()}, Python {platform.python_version()}", "mazes": {}}
     print(f"{'maze':8} {'variant':14} {'solved':>7} {'time [s]':>9} {'expansions':>11} {'duration [s]':>13}")
     for name in args.mazes:
         maze = registry.load_registered(name)
+        setup = learning_setup(name)
+        planning = MazePlanningConfig(max_speed_m_s=args.max_speed or setup["max_speed_m_s"])
+        weight = setup["hole_cost_weight_m2"]
+        print(f"{name}: speed bound {planning.max_speed_m_s} m/s, hole-cost weight {weight} m^2")
         planners = {
-            "multiplier": maze_astar(maze, MazeAStarConfig(search=AStarConfig(use_multiplier=True))),
-            "no multiplier": maze_astar(maze, MazeAStarConfig(search=AStarConfig(use_multiplier=False))),
+            "multiplier": maze_astar(maze, MazeAStarConfig(search=AStarConfig(use_multiplier=True),
+                                                           hole_cost_weight_m2=weight)),
+            "no multiplier": maze_astar(maze, MazeAStarConfig(search=AStarConfig(use_multiplier=False),
+                                                              hole_cost_weight_m2=weight)),
         }
         if args.ompl:
             from planners.ompl_wrapper import TUNED_CONFIGS, OmplPlanner
@@ -73,7 +85,7 @@ def main() -> None:
                                     time_limit_s=args.time_limit) for s in starts]
             rows[variant] = results
         both = [i for i in range(len(starts)) if rows["multiplier"][i].found and rows["no multiplier"][i].found]
-        summary = {}
+        summary = {"max_speed_m_s": planning.max_speed_m_s, "hole_cost_weight_m2": weight}
         for variant, results in rows.items():
             sel = [r for r in results if r.found]
             summary[variant] = {

@@ -169,3 +169,25 @@ def test_rollout_fast_path_gives_the_same_plan():
     slow = planner.plan(maze_problem(maze, model=_StepOnly(MazeModel(maze))), budget=50_000, time_limit_s=60)
     assert fast.found and slow.found and fast.expansions == slow.expansions
     np.testing.assert_array_equal(fast.states, slow.states)
+
+
+def test_truncation_at_the_speed_bound_same_plan_on_both_paths_and_within_bounds():
+    """With ``truncate_at_bounds`` a multiplied action is cut at its last period inside the state
+    box; the step-by-step and rollout paths agree, and the plan respects the speed bound."""
+    from planners.astar import AStarConfig
+    from stack.maze.planning import MazeAStarConfig, MazePlanningConfig
+
+    maze = registry.load_registered("maze_a")
+    planning = MazePlanningConfig(max_speed_m_s=0.15)
+    planner = maze_astar(maze, MazeAStarConfig(search=AStarConfig(truncate_at_bounds=True)))
+    fast = planner.plan(maze_problem(maze, config=planning), budget=50_000, time_limit_s=60)
+    slow = planner.plan(maze_problem(maze, model=_StepOnly(MazeModel(maze)), config=planning), budget=50_000,
+                        time_limit_s=60)
+    assert fast.found and slow.found and fast.expansions == slow.expansions
+    np.testing.assert_array_equal(fast.states, slow.states)
+    assert np.abs(fast.states[:, 2:4]).max() <= 0.15 + 1e-12
+    plain = maze_astar(maze, MazeAStarConfig(search=AStarConfig(truncate_at_bounds=False))).plan(
+        maze_problem(maze, config=planning), budget=50_000, time_limit_s=60)
+    assert plain.found
+    # cutting instead of discarding keeps more multiplied successors: fewer expansions
+    assert fast.expansions < plain.expansions

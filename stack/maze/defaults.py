@@ -22,12 +22,12 @@ DEFAULT_POLICY = "feedback"
 #: Planner settings of the learning experiments per registered maze: the speed bound of planned
 #: trajectories [m/s] and the A* hole-cost weight [m^2]. Maze A (few holes): slow plans that keep
 #: well away from holes (0.15 m/s, 4e-4). Maze B (36 holes, a hole within ~7 mm of every route):
-#: 0.2 m/s and 1e-4 (the A* default); a stronger hole cost makes every step expensive and A*
+#: 0.15 m/s and 1e-4 (the A* default); a stronger hole cost makes every step expensive and A*
 #: degenerates to uniform-cost search. Any other maze uses 0.3 m/s and 1e-4. Chosen by the sweeps
-#: in docs/maze_learning.md.
+#: in docs/maze_learning.md (with the feedback policy and A*'s cut at the speed bound).
 LEARNING_SETUPS: dict[str, dict[str, float]] = {
     "maze_a": {"max_speed_m_s": 0.15, "hole_cost_weight_m2": 4e-4},
-    "maze_b": {"max_speed_m_s": 0.2, "hole_cost_weight_m2": 1e-4},
+    "maze_b": {"max_speed_m_s": 0.15, "hole_cost_weight_m2": 1e-4},
 }
 _FALLBACK = {"max_speed_m_s": 0.3, "hole_cost_weight_m2": 1e-4}
 

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planners.astar import AStarConfig
 from stack.errors import InvalidInputError
 from stack.library import TrajectoryLibrary
 from stack.library.feedback import FeedbackConfig, trajectory_gains
@@ -25,15 +26,18 @@ from stack.maze.rollout import run_episode
 __all__ = ["learning_components", "open_loop_success", "run_sequence"]
 
 
-def learning_components(maze, *, seed: int = 0, policy: str = DEFAULT_POLICY, **overrides):
+def learning_components(maze, *, seed: int = 0, policy: str = DEFAULT_POLICY, truncate_at_bounds: bool = True,
+                        **overrides):
     """The A* planner and learning configuration of the experiments for ``maze``
     (:func:`stack.maze.defaults.learning_setup`) with the library ``policy`` (``"feedback"``:
     local TVLQR gains with every trajectory; ``"nearest"``: the thesis' plain lookup);
+    ``truncate_at_bounds`` goes to the A* (:class:`planners.astar.AStarConfig`);
     ``overrides`` go to :class:`LearningConfig`."""
     if policy not in POLICIES:
         raise InvalidInputError("policy", f"must be one of {', '.join(POLICIES)}", policy)
     setup = learning_setup(maze.name)
-    planner = maze_astar(maze, MazeAStarConfig(hole_cost_weight_m2=setup["hole_cost_weight_m2"]))
+    planner = maze_astar(maze, MazeAStarConfig(search=AStarConfig(truncate_at_bounds=truncate_at_bounds),
+                                               hole_cost_weight_m2=setup["hole_cost_weight_m2"]))
     overrides.setdefault("feedback", FeedbackConfig() if policy == "feedback" else None)
     config = LearningConfig(seed=seed, planning=MazePlanningConfig(max_speed_m_s=setup["max_speed_m_s"]), **overrides)
     return planner, config

@@ -315,6 +315,8 @@ class HardwareSequenceConfig:
         update: how the learner uses it (re-plan at the first fit, ...).
         policy: the library policy (``"nearest"``: the thesis' plain lookup, what fig. 3.6 was
             measured with; ``"feedback"``: with local TVLQR gains, docs/library_policy.md).
+        truncate_at_bounds: the A*'s cut of multiplied actions at the speed bound (fig. 3.6 was
+            measured without it, before it became the planner's default).
     """
 
     runs: int = 100
@@ -323,6 +325,7 @@ class HardwareSequenceConfig:
     model_config: LearnedModelConfig = LearnedModelConfig()
     update: ModelUpdateConfig = ModelUpdateConfig()
     policy: str = "nearest"
+    truncate_at_bounds: bool = False
 
 
 def run_hardware_sequence(maze: Maze, config: HardwareSequenceConfig, *, library_path: Path | None = None,
@@ -344,9 +347,11 @@ def run_hardware_sequence(maze: Maze, config: HardwareSequenceConfig, *, library
                 maze, plant, seed=config.seed, store=store, model_config=config.model_config,
                 library=TrajectoryLibrary(), sink=StoreSink(store) if store is not None else None,
                 update=config.update, run_label=f"seed{config.seed}",
+                planner=learning_components(maze, seed=config.seed, truncate_at_bounds=config.truncate_at_bounds)[0],
                 learning_config=learning_components(maze, seed=config.seed, policy=config.policy)[1])
         else:
-            planner, lcfg = learning_components(maze, seed=config.seed, policy=config.policy)
+            planner, lcfg = learning_components(maze, seed=config.seed, policy=config.policy,
+                                                truncate_at_bounds=config.truncate_at_bounds)
             learner = LibraryLearner(maze, plant, planner, TrajectoryLibrary(), lcfg,
                                      sink=StoreSink(store) if store is not None else None)
         records: list[RunRecord] = []
