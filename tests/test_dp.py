@@ -25,7 +25,6 @@ from planners.dp import (
     value_iteration,
 )
 from stack.errors import InvalidInputError
-from stack.maze import parse_maze
 from stack.maze.dp import (
     DPGridConfig,
     DPRewardConfig,
@@ -41,19 +40,7 @@ from stack.maze.registry import load_registered
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def tiny_maze(*, goal=((0.05, 0.03), 0.008), holes=(((0.04, 0.01), 0.005),), walls=(((0.03, 0.0), (0.03, 0.018), 0.004),)):
-    return parse_maze(
-        {
-            "format": "stack-maze/1",
-            "name": "tiny",
-            "board": {"width": 0.06, "height": 0.04},
-            "ball": {"radius": 0.004, "mass": 0.0084},
-            "walls": [{"from": list(a), "to": list(b), "thickness": t} for a, b, t in walls],
-            "holes": [{"center": list(c), "radius": r} for c, r in holes],
-            "start": [0.01, 0.01],
-            "goal": {"center": list(goal[0]), "radius": goal[1]},
-        }
-    )
+from _mazes import tiny_maze  # noqa: E402  (tests/ is on sys.path under pytest)
 
 
 #: 7 x 5 x 3 x 3 = 315 nodes; a long step and a strong force so that successors move across

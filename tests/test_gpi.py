@@ -27,7 +27,6 @@ from planners.dp import (
     value_iteration_informed,
 )
 from stack.errors import InvalidInputError
-from stack.maze import parse_maze
 from stack.maze.dp import DPGridConfig, MazeDPConfig, build_maze_dp
 from stack.maze.dp_protocol import (
     CurvePoint,
@@ -143,17 +142,7 @@ def test_value_iteration_propagates_the_goal_weight_like_brute_force(acts):
 
 
 # ======================================================================== tiny maze
-def tiny_maze(*, holes=(((0.04, 0.01), 0.005),), walls=(((0.03, 0.0), (0.03, 0.018), 0.004),)):
-    return parse_maze({
-        "format": "stack-maze/1",
-        "name": "tiny",
-        "board": {"width": 0.06, "height": 0.04},
-        "ball": {"radius": 0.004, "mass": 0.0084},
-        "walls": [{"from": list(a), "to": list(b), "thickness": t} for a, b, t in walls],
-        "holes": [{"center": list(c), "radius": r} for c, r in holes],
-        "start": [0.01, 0.01],
-        "goal": {"center": [0.05, 0.03], "radius": 0.008},
-    })
+from _mazes import tiny_maze  # noqa: E402  (tests/ is on sys.path under pytest)
 
 
 #: 7 x 5 x 3 x 3 = 315 nodes; long steps and strong forces so successors cross cells.
