@@ -1,0 +1,713 @@
+"""Kinematics of the LittleDog-like quadruped: Pinocchio model, foot FK, leg Jacobians, closed-form
+leg IK and the appendix A.1 joint-angle solve (thesis §1.2.2, appendix A.1, appendix B).
+
+Two implementations of the same kinematics, checked against each other in the tests:
+
+* :class:`DogKinematics` — the floating-base Pinocchio model read from ``urdf/littledog.urdf``
+  (FK of every link frame, the four foot frames, frame Jacobians, mass and inertia).
+* closed-form numpy functions over the parameter table (:mod:`stack.dog.model`), vectorised over
+  any number of configurations or targets: :func:`foot_positions_in_body` (FK) and
+  :func:`leg_ik` (IK).
+
+Appendix A.1 imagines each foot centre pinned to the ground and the body moved by hand: for a
+body pose and the world positions of the four foot-sphere centres, each foot is expressed in the
+body frame and the leg's IK gives its three joint angles (:func:`stance_ik`,
+:func:`joint_angles_for_feet`). The reference point is the foot-sphere centre, as in the thesis.
+
+Leg IK (closed form, per leg, 3 DOF). With ``v`` the target relative to the hip roll joint:
+
+1. hip roll ``q0``: in the hip frame the leg's plane sits at the signed lateral offset ``e`` of
+   the pitch joint, so ``vy cos q0 + vz sin q0 = e``: two solutions ``atan2(vz, vy) ± acos(e/r)``
+   (``r = |(vy, vz)|``; none if ``r < |e|``: the target is *inside the hip*);
+2. knee ``q2``: the hip-pitch-to-foot distance ``|w|`` (``|w|^2 = |v|^2 - e^2``) fixes the knee by
+   the law of cosines; of its two solutions only the leg's natural bend is used (front knees
+   point backwards, hind knees forwards: ``LegGeometry.knee_bend``); ``|w|`` beyond the reach
+   is *too far*, below the folded length *too close*;
+3. hip pitch ``q1``: the angle between the knee-to-foot chain and ``w`` in the leg plane, taken
+   as the one representative inside the pitch range (which is narrower than 2 pi).
+
+Of the two roll branches the one with the foot lower in the hip frame is preferred (the walking
+posture); the other is used only when the preferred one violates a joint limit. Every returned
+solution lies within the joint limits; a target without one is reported with a reason code and
+NaN angles, never clipped onto the workspace. Accuracy: the round trip through Pinocchio's FK is
+exact to ~1e-15 m (tests require 1e-6 m).
+
+Conventions: joint order :data:`stack.dog.model.JOINT_NAMES`; body pose = position of the body
+origin (centre of the hips) [m] and body-to-world rotation; Pinocchio's free-flyer velocity is
+``[v_body, omega_body]`` in body axes followed by the 12 joint rates.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from stack.dog.model import (
+    FOOT_FRAME_NAMES,
+    JOINT_NAMES,
+    LEG_NAMES,
+    LINK_NAMES,
+    NUM_JOINTS,
+    PARAMETERS,
+    URDF_PATH,
+    BodyPose,
+    DogParameters,
+    as_joint_angles,
+    leg_index,
+)
+from stack.errors import InvalidInputError, NoSolutionError
+
+__all__ = [
+    "IK_OK",
+    "IK_TOO_FAR",
+    "IK_TOO_CLOSE",
+    "IK_INSIDE_HIP",
+    "IK_ROLL_LIMIT",
+    "IK_PITCH_LIMIT",
+    "IK_KNEE_LIMIT",
+    "IK_NOT_FINITE",
+    "IK_REASON_NAMES",
+    "UnreachableError",
+    "LegIK",
+    "StanceIK",
+    "CollisionShape",
+    "DogKinematics",
+    "load_pinocchio_models",
+    "default_kinematics",
+    "leg_forward_kinematics",
+    "foot_positions_in_body",
+    "foot_positions_in_world",
+    "leg_jacobians_in_body",
+    "leg_ik",
+    "leg_reachable",
+    "solve_leg_ik",
+    "stance_ik",
+    "feet_reachable",
+    "joint_angles_for_feet",
+    "standing_body_height_m",
+]
+
+IK_OK = 0
+IK_TOO_FAR = 1  # hip-pitch-to-foot distance beyond the stretched leg
+IK_TOO_CLOSE = 2  # hip-pitch-to-foot distance below the folded leg
+IK_INSIDE_HIP = 3  # target closer to the hip roll axis than the pitch joint's lateral offset
+IK_ROLL_LIMIT = 4
+IK_PITCH_LIMIT = 5
+IK_KNEE_LIMIT = 6
+IK_NOT_FINITE = 7
+IK_REASON_NAMES: tuple[str, ...] = (
+    "ok", "too far", "too close", "inside the hip", "hip roll limit", "hip pitch limit", "knee limit", "not finite",
+)
+
+LIMIT_TOLERANCE_RAD = 1e-9  # solutions this close outside a limit are put on it (round-off only)
+_REACH_TOLERANCE = 1e-12  # relative slack of the law-of-cosines argument (round-off only)
+_TWO_PI = 2.0 * math.pi
+
+
+class UnreachableError(NoSolutionError):
+    """A foot target has no inverse-kinematics solution within the joint limits.
+
+    Attributes:
+        legs: names of the legs that failed.
+        reasons: one reason per failed leg (entries of :data:`IK_REASON_NAMES`).
+        targets: ``(len(legs), 3)`` the failed targets in the body frame [m].
+    """
+
+    def __init__(self, legs: tuple[str, ...], reasons: tuple[str, ...], targets: np.ndarray) -> None:
+        self.legs = legs
+        self.reasons = reasons
+        self.targets = np.asarray(targets, dtype=np.float64)
+        parts = [f"{leg}: {why} (target {np.array2string(t, precision=4)} m in the body frame)"
+                 for leg, why, t in zip(legs, reasons, self.targets)]
+        super().__init__("unreachable foot target: " + "; ".join(parts))
+
+
+# =========================================================================== results
+@dataclass(frozen=True, eq=False)
+class LegIK:
+    """IK of one leg over any number of targets.
+
+    Attributes:
+        joint_angles: ``(..., 3)`` hip roll, hip pitch, knee [rad]; NaN where unreachable.
+        reason: ``(...,)`` int8 ``IK_*`` codes (``IK_OK`` where solved).
+    """
+
+    joint_angles: np.ndarray
+    reason: np.ndarray
+
+    @property
+    def reachable(self) -> np.ndarray:
+        """``(...,)`` bool."""
+        return self.reason == IK_OK
+
+    def reason_names(self) -> np.ndarray:
+        """``(...,)`` reason strings."""
+        return np.asarray(IK_REASON_NAMES, dtype=object)[self.reason]
+
+
+@dataclass(frozen=True, eq=False)
+class StanceIK:
+    """IK of all four legs (appendix A.1) over any number of body poses.
+
+    Attributes:
+        joint_angles: ``(..., 12)`` [rad] in ``JOINT_NAMES`` order; NaN for unreachable legs.
+        reason: ``(..., 4)`` int8 ``IK_*`` codes per leg (``LEG_NAMES`` order).
+        positions_feet_in_body: ``(..., 4, 3)`` the targets expressed in the body frame [m].
+    """
+
+    joint_angles: np.ndarray
+    reason: np.ndarray
+    positions_feet_in_body: np.ndarray
+
+    @property
+    def reachable(self) -> np.ndarray:
+        """``(..., 4)`` bool per leg."""
+        return self.reason == IK_OK
+
+    @property
+    def all_reachable(self) -> np.ndarray:
+        """``(...,)`` bool: every leg solved."""
+        return np.all(self.reason == IK_OK, axis=-1)
+
+
+# =========================================================================== closed-form FK / IK
+@functools.lru_cache(maxsize=8)
+def _leg_constants(params: DogParameters) -> dict[str, np.ndarray]:
+    """Per-leg constants as ``(4, ...)`` arrays (cached per parameter table)."""
+    legs = params.legs()
+    c = {
+        "hip": np.stack([g.position_hip_roll_in_body for g in legs]),  # (4, 3)
+        "e": np.array([g.position_hip_pitch_in_hip[1] for g in legs]),  # signed lateral offset
+        "l1": np.full(4, params.upper_leg_length_m),
+        "fx": np.array([g.position_foot_in_lower_leg[0] for g in legs]),
+        "l2": np.full(4, params.foot_below_knee_m),
+        "bend": np.array([g.knee_bend for g in legs]),
+        "lo": np.stack([g.lower_limits for g in legs]),  # (4, 3)
+        "hi": np.stack([g.upper_limits for g in legs]),
+    }
+    for a in c.values():
+        a.setflags(write=False)
+    return c
+
+
+def _fk_core(q: np.ndarray, hip, e, l1, fx, l2) -> np.ndarray:
+    """Foot positions ``(..., 3)`` in the body frame from leg angles ``q (..., 3)``."""
+    q0, q1, q2 = q[..., 0], q[..., 1], q[..., 2]
+    c2, s2 = np.cos(q2), np.sin(q2)
+    ax = fx * c2 - l2 * s2
+    az = -l1 - fx * s2 - l2 * c2
+    c1, s1 = np.cos(q1), np.sin(q1)
+    wx = ax * c1 + az * s1
+    wz = -ax * s1 + az * c1
+    c0, s0 = np.cos(q0), np.sin(q0)
+    return np.stack([wx, c0 * e - s0 * wz, s0 * e + c0 * wz], axis=-1) + hip
+
+
+def leg_forward_kinematics(leg: str | int, leg_joint_angles: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
+    """Closed-form FK of one leg: ``(..., 3)`` (roll, pitch, knee) [rad] -> foot-sphere centres
+    ``(..., 3)`` in the body frame [m]."""
+    i = leg_index(leg)
+    q = np.asarray(leg_joint_angles, dtype=np.float64)
+    if q.ndim < 1 or q.shape[-1] != 3:
+        raise InvalidInputError("leg_joint_angles", "must have shape (..., 3)", q.shape)
+    k = _leg_constants(params)
+    return _fk_core(q, k["hip"][i], k["e"][i], k["l1"][i], k["fx"][i], k["l2"][i])
+
+
+def foot_positions_in_body(joint_angles: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
+    """Closed-form FK of all feet: ``(..., 12)`` [rad] -> ``(..., 4, 3)`` foot-sphere centres in the
+    body frame [m] (vectorised; equals Pinocchio's FK, see the tests)."""
+    q = as_joint_angles(joint_angles)
+    q = q.reshape(*q.shape[:-1], 4, 3)
+    k = _leg_constants(params)
+    return _fk_core(q, k["hip"], k["e"], k["l1"], k["fx"], k["l2"])
+
+
+def foot_positions_in_world(body: BodyPose, joint_angles: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
+    """``(4, 3)`` (or ``(..., 4, 3)`` for stacked joint angles) foot-sphere centres in the world [m]."""
+    if not isinstance(body, BodyPose):
+        raise InvalidInputError("body", "must be a BodyPose", type(body).__name__)
+    return body.to_world(foot_positions_in_body(joint_angles, params))
+
+
+def _wrap_pi(a: np.ndarray) -> np.ndarray:
+    return a - _TWO_PI * np.floor((a + math.pi) / _TWO_PI)
+
+
+def _ik_core(v: np.ndarray, e, l1, fx, l2, bend, lo, hi) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-form leg IK. ``v (..., 3)``: targets relative to the hip roll joint, body axes.
+    Leg constants broadcast against ``v[..., 0]`` (scalars, or ``(4,)`` for ``(..., 4, 3)``);
+    ``lo``/``hi`` against ``v``. Returns angles ``(..., 3)`` (NaN where unreachable) and reasons."""
+    vx, vy, vz = v[..., 0], v[..., 1], v[..., 2]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        finite = np.isfinite(v).all(axis=-1)
+        L2 = np.hypot(fx, l2)
+        beta = np.arctan2(fx, l2)  # knee angle of the straight leg
+        r2 = vy * vy + vz * vz
+        e2 = e * e
+        inside = r2 < e2
+        D = (vx * vx + r2 - e2 - l1 * l1 - L2 * L2) / (2.0 * l1 * L2)
+        too_far = D > 1.0 + _REACH_TOLERANCE
+        too_close = D < -1.0 - _REACH_TOLERANCE
+        q2 = beta + bend * np.arccos(np.clip(D, -1.0, 1.0))
+        c2, s2 = np.cos(q2), np.sin(q2)
+        psi_k = np.arctan2(fx * c2 - l2 * s2, l1 + fx * s2 + l2 * c2)  # atan2(kx, -kz)
+        alpha = np.arctan2(vz, vy)
+        delta = np.arccos(np.clip(e / np.sqrt(np.maximum(r2, e2)), -1.0, 1.0))
+        lo0, lo1, lo2 = lo[..., 0], lo[..., 1], lo[..., 2]
+        hi0, hi1, hi2 = hi[..., 0], hi[..., 1], hi[..., 2]
+        knee_bad = (q2 < lo2 - LIMIT_TOLERANCE_RAD) | (q2 > hi2 + LIMIT_TOLERANCE_RAD)
+        branches = []
+        for sign in (1.0, -1.0):
+            q0 = _wrap_pi(alpha + sign * delta)
+            wz = -np.sin(q0) * vy + np.cos(q0) * vz
+            q1 = psi_k - np.arctan2(vx, -wz)
+            q1 = lo1 + np.mod(q1 - lo1, _TWO_PI)  # the representative at or above the lower limit
+            q1 = np.where(q1 > lo1 + _TWO_PI - LIMIT_TOLERANCE_RAD, q1 - _TWO_PI, q1)
+            reason = np.where(knee_bad, IK_KNEE_LIMIT, IK_OK)
+            reason = np.where(q1 > hi1 + LIMIT_TOLERANCE_RAD, IK_PITCH_LIMIT, reason)
+            reason = np.where((q0 < lo0 - LIMIT_TOLERANCE_RAD) | (q0 > hi0 + LIMIT_TOLERANCE_RAD), IK_ROLL_LIMIT, reason)
+            branches.append((np.stack([q0, q1, q2], axis=-1), reason, wz))
+    (qa, ra, wza), (qb, rb, wzb) = branches
+    a_first = wza <= wzb  # prefer the foot lower in the hip frame
+    pref_q = np.where(a_first[..., None], qa, qb)
+    pref_r = np.where(a_first, ra, rb)
+    other_q = np.where(a_first[..., None], qb, qa)
+    other_r = np.where(a_first, rb, ra)
+    use_other = (pref_r != IK_OK) & (other_r == IK_OK)
+    q = np.where(use_other[..., None], other_q, pref_q)
+    reason = np.where(use_other, IK_OK, np.where(pref_r == IK_OK, IK_OK, np.maximum(pref_r, other_r)))
+    reason = np.where(too_close, IK_TOO_CLOSE, reason)
+    reason = np.where(too_far, IK_TOO_FAR, reason)
+    reason = np.where(inside, IK_INSIDE_HIP, reason)
+    reason = np.where(finite, reason, IK_NOT_FINITE).astype(np.int8)
+    q = np.clip(q, lo, hi)  # moves solutions by at most LIMIT_TOLERANCE_RAD
+    q = np.where((reason == IK_OK)[..., None], q, np.nan)
+    return q, reason
+
+
+@functools.lru_cache(maxsize=8)
+def _scalar_constants(params: DogParameters) -> tuple[tuple[float, ...], ...]:
+    """Per-leg constants as Python floats for :func:`_ik_scalar`."""
+    k = _leg_constants(params)
+    return tuple(
+        (*(float(x) for x in k["hip"][i]), float(k["e"][i]), float(k["l1"][i]), float(k["fx"][i]), float(k["l2"][i]),
+         float(k["bend"][i]), *(float(x) for x in k["lo"][i]), *(float(x) for x in k["hi"][i]))
+        for i in range(4)
+    )
+
+
+def _ik_scalar(i: int, px: float, py: float, pz: float, params: DogParameters) -> tuple[float, float, float, int]:
+    """One target, one leg: the same algorithm as :func:`_ik_core` in plain floats (~10x faster
+    for a single target). Returns ``(q0, q1, q2, reason)``."""
+    hx, hy, hz, e, l1, fx, l2, bend, lo0, lo1, lo2, hi0, hi1, hi2 = _scalar_constants(params)[i]
+    if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
+        return math.nan, math.nan, math.nan, IK_NOT_FINITE
+    vx, vy, vz = px - hx, py - hy, pz - hz
+    r2 = vy * vy + vz * vz
+    e2 = e * e
+    if r2 < e2:
+        return math.nan, math.nan, math.nan, IK_INSIDE_HIP
+    L2 = math.hypot(fx, l2)
+    D = (vx * vx + r2 - e2 - l1 * l1 - L2 * L2) / (2.0 * l1 * L2)
+    if D > 1.0 + _REACH_TOLERANCE:
+        return math.nan, math.nan, math.nan, IK_TOO_FAR
+    if D < -1.0 - _REACH_TOLERANCE:
+        return math.nan, math.nan, math.nan, IK_TOO_CLOSE
+    q2 = math.atan2(fx, l2) + bend * math.acos(min(1.0, max(-1.0, D)))
+    c2, s2 = math.cos(q2), math.sin(q2)
+    psi_k = math.atan2(fx * c2 - l2 * s2, l1 + fx * s2 + l2 * c2)
+    alpha = math.atan2(vz, vy)
+    delta = math.acos(min(1.0, max(-1.0, e / math.sqrt(max(r2, e2)))))
+    tol = LIMIT_TOLERANCE_RAD
+    knee_bad = q2 < lo2 - tol or q2 > hi2 + tol
+    branches = []
+    for sign in (1.0, -1.0):
+        a = alpha + sign * delta
+        q0 = a - _TWO_PI * math.floor((a + math.pi) / _TWO_PI)
+        wz = -math.sin(q0) * vy + math.cos(q0) * vz
+        q1 = psi_k - math.atan2(vx, -wz)
+        q1 = lo1 + (q1 - lo1) % _TWO_PI
+        if q1 > lo1 + _TWO_PI - tol:
+            q1 -= _TWO_PI
+        if q0 < lo0 - tol or q0 > hi0 + tol:
+            reason = IK_ROLL_LIMIT
+        elif q1 > hi1 + tol:
+            reason = IK_PITCH_LIMIT
+        elif knee_bad:
+            reason = IK_KNEE_LIMIT
+        else:
+            reason = IK_OK
+        branches.append((q0, q1, reason, wz))
+    pref, other = (branches[0], branches[1]) if branches[0][3] <= branches[1][3] else (branches[1], branches[0])
+    if pref[2] == IK_OK:
+        chosen = pref
+    elif other[2] == IK_OK:
+        chosen = other
+    else:
+        return math.nan, math.nan, math.nan, max(pref[2], other[2])
+    q0 = min(hi0, max(lo0, chosen[0]))
+    q1 = min(hi1, max(lo1, chosen[1]))
+    return q0, q1, min(hi2, max(lo2, q2)), IK_OK
+
+
+def _as_points(x: Any, field_name: str) -> np.ndarray:
+    p = np.asarray(x, dtype=np.float64)
+    if p.ndim < 1 or p.shape[-1] != 3:
+        raise InvalidInputError(field_name, "must have shape (..., 3) [m]", p.shape)
+    return p
+
+
+def leg_ik(leg: str | int, positions_foot_in_body: Any, params: DogParameters = PARAMETERS) -> LegIK:
+    """Closed-form IK of one leg for targets ``(..., 3)`` (foot-sphere centres in the body frame [m]).
+
+    Vectorised: one call answers any number of targets (non-finite targets are reported, not
+    raised). Unreachable targets get NaN angles and a reason code; nothing is clipped.
+    """
+    i = leg_index(leg)
+    p = _as_points(positions_foot_in_body, "positions_foot_in_body")
+    k = _leg_constants(params)
+    q, reason = _ik_core(p - k["hip"][i], k["e"][i], k["l1"][i], k["fx"][i], k["l2"][i], k["bend"][i],
+                         k["lo"][i], k["hi"][i])
+    return LegIK(joint_angles=q, reason=reason)
+
+
+def leg_reachable(leg: str | int, positions_foot_in_body: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
+    """``(...,)`` bool: can the leg put its foot-sphere centre at each target (body frame [m])?"""
+    return leg_ik(leg, positions_foot_in_body, params).reachable
+
+
+def solve_leg_ik(leg: str | int, position_foot_in_body: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
+    """The three joint angles [rad] putting one foot at ``position_foot_in_body (3,)`` [m].
+
+    Raises:
+        UnreachableError: no solution within the joint limits.
+    """
+    i = leg_index(leg)
+    p = _as_points(position_foot_in_body, "position_foot_in_body")
+    if p.shape != (3,):
+        raise InvalidInputError("position_foot_in_body", "must have shape (3,); use leg_ik for many targets", p.shape)
+    q0, q1, q2, reason = _ik_scalar(i, float(p[0]), float(p[1]), float(p[2]), params)
+    if reason != IK_OK:
+        raise UnreachableError((LEG_NAMES[i],), (IK_REASON_NAMES[reason],), p[None])
+    return np.array([q0, q1, q2])
+
+
+def _as_rotations(x: Any) -> np.ndarray:
+    R = np.asarray(x, dtype=np.float64)
+    if R.ndim < 2 or R.shape[-2:] != (3, 3):
+        raise InvalidInputError("body_rotations_to_world", "must have shape (..., 3, 3)", R.shape)
+    return R
+
+
+def stance_ik(
+    body_positions_in_world: Any,
+    body_rotations_to_world: Any,
+    positions_feet_in_world: Any,
+    params: DogParameters = PARAMETERS,
+) -> StanceIK:
+    """Appendix A.1, vectorised: joint angles for body poses with the feet at world positions.
+
+    Args:
+        body_positions_in_world: ``(..., 3)`` body origins [m].
+        body_rotations_to_world: ``(..., 3, 3)`` body-to-world rotations.
+        positions_feet_in_world: ``(..., 4, 3)`` foot-sphere centres [m], ``LEG_NAMES`` order
+            (shapes broadcast: one set of footholds for a whole body trajectory works).
+    """
+    b = _as_points(body_positions_in_world, "body_positions_in_world")
+    R = _as_rotations(body_rotations_to_world)
+    f = _as_points(positions_feet_in_world, "positions_feet_in_world")
+    if f.ndim < 2 or f.shape[-2] != 4:
+        raise InvalidInputError("positions_feet_in_world", "must have shape (..., 4, 3) [m]", f.shape)
+    # p_body = R^T (p_world - b), batched over the leading axes
+    p = np.einsum("...ji,...kj->...ki", R, f - b[..., None, :])
+    k = _leg_constants(params)
+    q, reason = _ik_core(p - k["hip"], k["e"], k["l1"], k["fx"], k["l2"], k["bend"], k["lo"], k["hi"])
+    return StanceIK(joint_angles=q.reshape(*q.shape[:-2], NUM_JOINTS), reason=reason, positions_feet_in_body=p)
+
+
+def feet_reachable(body: BodyPose, positions_feet_in_world: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
+    """``(..., 4)`` bool: with the body at ``body``, can each leg reach its foothold ``(..., 4, 3)``?"""
+    if not isinstance(body, BodyPose):
+        raise InvalidInputError("body", "must be a BodyPose", type(body).__name__)
+    return stance_ik(body.position_in_world, body.rotation, positions_feet_in_world, params).reachable
+
+
+def joint_angles_for_feet(body: BodyPose, positions_feet_in_world: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
+    """Appendix A.1: the 12 joint angles [rad] that put the four foot-sphere centres at
+    ``positions_feet_in_world (4, 3)`` [m] with the body at ``body``.
+
+    Raises:
+        UnreachableError: naming every leg without a solution.
+    """
+    if not isinstance(body, BodyPose):
+        raise InvalidInputError("body", "must be a BodyPose", type(body).__name__)
+    f = _as_points(positions_feet_in_world, "positions_feet_in_world")
+    if f.shape != (4, 3):
+        raise InvalidInputError("positions_feet_in_world", "must have shape (4, 3); use stance_ik for many poses", f.shape)
+    p = body.to_body(f)
+    q = np.empty(NUM_JOINTS)
+    bad: list[tuple[int, int]] = []
+    for i in range(4):
+        q0, q1, q2, reason = _ik_scalar(i, float(p[i, 0]), float(p[i, 1]), float(p[i, 2]), params)
+        q[3 * i:3 * i + 3] = (q0, q1, q2)
+        if reason != IK_OK:
+            bad.append((i, reason))
+    if bad:
+        raise UnreachableError(tuple(LEG_NAMES[i] for i, _ in bad), tuple(IK_REASON_NAMES[r] for _, r in bad),
+                               p[[i for i, _ in bad]])
+    return q
+
+
+# =========================================================================== Pinocchio
+@dataclass(frozen=True, eq=False)
+class CollisionShape:
+    """One collision primitive as Pinocchio's geometry model holds it (plain data).
+
+    Attributes:
+        link: URDF link the shape belongs to.
+        kind: ``"box"``, ``"sphere"`` or ``"capsule"``.
+        size: box: full extents (3,); sphere: (radius,); capsule: (radius, length of the segment).
+        position_in_link: ``(3,)`` shape centre in the link frame [m].
+        rotation_in_link: ``(3, 3)`` shape axes in the link frame (capsule axis = local z).
+    """
+
+    link: str
+    kind: str
+    size: tuple[float, ...]
+    position_in_link: np.ndarray
+    rotation_in_link: np.ndarray
+
+
+def _strip_for_kinematics(root: ET.Element) -> None:
+    for link in root.iter("link"):
+        for tag in ("visual", "collision"):
+            for child in link.findall(tag):
+                link.remove(child)
+
+
+def load_pinocchio_models(urdf_path: Path | str = URDF_PATH) -> tuple[pin.Model, pin.GeometryModel, list[CollisionShape]]:
+    """Pinocchio's floating-base model and collision model of the URDF, and the collision shapes.
+
+    Pinocchio parses URDFs with urdfdom, which knows no ``<capsule>`` (PyBullet's extension) and
+    prints an error for each. So the kinematic model is built from the file with its visual and
+    collision elements removed (kinematics and inertias are untouched), and the collision model
+    from the file with each capsule written as a cylinder of the same radius and length, whose
+    geometry is then replaced by a ``coal.Capsule``.
+    """
+    path = Path(urdf_path)
+    try:
+        text = path.read_text()
+        root = ET.fromstring(text)
+    except (OSError, ET.ParseError) as exc:
+        raise InvalidInputError("urdf_path", f"cannot read the URDF: {exc}", str(path)) from exc
+    kin_root = ET.fromstring(text)
+    _strip_for_kinematics(kin_root)
+    model = pin.buildModelFromXML(ET.tostring(kin_root, encoding="unicode"), pin.JointModelFreeFlyer())
+
+    capsules: dict[str, tuple[float, float]] = {}
+    for link in root.iter("link"):
+        for child in link.findall("visual"):
+            link.remove(child)
+        for k, col in enumerate(link.findall("collision")):
+            geom = col.find("geometry")
+            cap = geom.find("capsule") if geom is not None else None
+            if cap is not None:
+                radius, length = float(cap.get("radius")), float(cap.get("length"))
+                geom.remove(cap)
+                ET.SubElement(geom, "cylinder", radius=repr(radius), length=repr(length))
+                capsules[f"{link.get('name')}_{k}"] = (radius, length)
+    geometry = pin.buildGeomFromUrdfString(model, ET.tostring(root, encoding="unicode"), pin.GeometryType.COLLISION)
+    import coal  # shipped with the pin wheel (Pinocchio's collision library)
+
+    shapes: list[CollisionShape] = []
+    for obj in geometry.geometryObjects:
+        frame = model.frames[obj.parentFrame]
+        link_in_joint = frame.placement
+        in_link = link_in_joint.inverse() * obj.placement
+        g = obj.geometry
+        if obj.name in capsules:
+            radius, length = capsules[obj.name]
+            obj.geometry = coal.Capsule(radius, length / 2.0)
+            kind, size = "capsule", (radius, length)
+        elif isinstance(g, coal.Box):
+            kind, size = "box", tuple(float(x) for x in 2.0 * np.asarray(g.halfSide))
+        elif isinstance(g, coal.Sphere):
+            kind, size = "sphere", (float(g.radius),)
+        else:
+            raise InvalidInputError("urdf_path", "unsupported collision geometry", type(g).__name__)
+        shapes.append(CollisionShape(link=frame.name, kind=kind, size=size,
+                                     position_in_link=np.array(in_link.translation),
+                                     rotation_in_link=np.array(in_link.rotation)))
+    return model, geometry, shapes
+
+
+class DogKinematics:
+    """The Pinocchio floating-base model of ``urdf/littledog.urdf``.
+
+    Inputs and outputs are plain numpy arrays; ``pin_model`` / ``pin_data`` are exposed for
+    callers that want Pinocchio itself. Not thread-safe (one ``pin.Data`` per instance).
+    """
+
+    def __init__(self, urdf_path: Path | str = URDF_PATH, params: DogParameters = PARAMETERS) -> None:
+        self.urdf_path = Path(urdf_path)
+        self.params = params
+        self.pin_model, self.collision_model, self.collision_shapes = load_pinocchio_models(self.urdf_path)
+        m = self.pin_model
+        missing = [n for n in JOINT_NAMES if not m.existJointName(n)]
+        if missing:
+            raise InvalidInputError("urdf_path", "joints missing from the URDF", missing)
+        joints = [m.joints[m.getJointId(n)] for n in JOINT_NAMES]
+        self.q_index = np.array([j.idx_q for j in joints])  # JOINT_NAMES order -> Pinocchio q
+        self.v_index = np.array([j.idx_v for j in joints])
+        self.foot_frame_ids = [int(m.getFrameId(n, pin.FrameType.BODY)) for n in FOOT_FRAME_NAMES]
+        self.link_frame_ids = {n: m.getFrameId(n, pin.FrameType.BODY) for n in LINK_NAMES}
+        bad = [n for n, i in self.link_frame_ids.items() if i >= m.nframes]
+        if bad:
+            raise InvalidInputError("urdf_path", "links missing from the URDF", bad)
+        self._leg_v_cols = [self.v_index[3 * i:3 * i + 3] for i in range(4)]
+        armature = np.zeros(m.nv)
+        armature[self.v_index] = params.reflected_inertia()
+        m.armature = armature  # reflected motor inertia (the URDF has no field for it)
+        self.pin_data = m.createData()
+
+    # ------------------------------------------------------------------ configuration
+    def configuration(self, body: BodyPose, joint_angles: Any) -> np.ndarray:
+        """Pinocchio configuration ``q (19,)``: ``[x y z qx qy qz qw]`` then the joints."""
+        if not isinstance(body, BodyPose):
+            raise InvalidInputError("body", "must be a BodyPose", type(body).__name__)
+        qj = as_joint_angles(joint_angles)
+        if qj.shape != (NUM_JOINTS,):
+            raise InvalidInputError("joint_angles", f"must have shape ({NUM_JOINTS},)", qj.shape)
+        q = np.empty(self.pin_model.nq)
+        q[:7] = body.as_array()
+        q[self.q_index] = qj
+        return q
+
+    def _update(self, body: BodyPose, joint_angles: Any) -> None:
+        pin.framesForwardKinematics(self.pin_model, self.pin_data, self.configuration(body, joint_angles))
+
+    # ------------------------------------------------------------------ forward kinematics
+    def foot_positions_in_world(self, body: BodyPose, joint_angles: Any) -> np.ndarray:
+        """``(4, 3)`` foot-sphere centres in the world [m]."""
+        self._update(body, joint_angles)
+        return np.stack([self.pin_data.oMf[i].translation for i in self.foot_frame_ids])
+
+    def foot_positions_in_body(self, joint_angles: Any) -> np.ndarray:
+        """``(4, 3)`` foot-sphere centres in the body frame [m]."""
+        return self.foot_positions_in_world(BodyPose.identity(), joint_angles)
+
+    def link_placements_in_world(self, body: BodyPose, joint_angles: Any) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """``{link: (position (3,), rotation (3, 3))}`` of every URDF link frame in the world."""
+        self._update(body, joint_angles)
+        out = {}
+        for name, i in self.link_frame_ids.items():
+            M = self.pin_data.oMf[i]
+            out[name] = (np.array(M.translation), np.array(M.rotation))
+        return out
+
+    def collision_placements_in_world(self, body: BodyPose, joint_angles: Any) -> list[tuple[np.ndarray, np.ndarray]]:
+        """World ``(position, rotation)`` of every entry of :attr:`collision_shapes`."""
+        self._update(body, joint_angles)
+        out = []
+        for shape in self.collision_shapes:
+            M = self.pin_data.oMf[self.link_frame_ids[shape.link]]
+            out.append((M.rotation @ shape.position_in_link + M.translation, M.rotation @ shape.rotation_in_link))
+        return out
+
+    # ------------------------------------------------------------------ Jacobians
+    def leg_jacobians_in_body(self, joint_angles: Any) -> np.ndarray:
+        """``(4, 3, 3)``: ``J[i] = d position_foot_i_in_body / d (roll, pitch, knee)_i``."""
+        q = self.configuration(BodyPose.identity(), joint_angles)
+        pin.computeJointJacobians(self.pin_model, self.pin_data, q)
+        pin.updateFramePlacements(self.pin_model, self.pin_data)
+        J = np.empty((4, 3, 3))
+        for i, fid in enumerate(self.foot_frame_ids):
+            Jf = pin.getFrameJacobian(self.pin_model, self.pin_data, int(fid), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            J[i] = Jf[:3, self._leg_v_cols[i]]
+        return J
+
+    def foot_jacobians_in_world(self, body: BodyPose, joint_angles: Any) -> np.ndarray:
+        """``(4, 3, 18)``: foot-centre velocity in the world = ``J[i] @ v``, with
+        ``v = [v_body (3), omega_body (3)]`` in body axes (Pinocchio's free flyer) followed by the
+        12 joint rates in ``JOINT_NAMES`` order."""
+        q = self.configuration(body, joint_angles)
+        pin.computeJointJacobians(self.pin_model, self.pin_data, q)
+        pin.updateFramePlacements(self.pin_model, self.pin_data)
+        cols = np.concatenate([np.arange(6), self.v_index])
+        J = np.empty((4, 3, 6 + NUM_JOINTS))
+        for i, fid in enumerate(self.foot_frame_ids):
+            Jf = pin.getFrameJacobian(self.pin_model, self.pin_data, int(fid), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            J[i] = Jf[:3, cols]
+        return J
+
+    # ------------------------------------------------------------------ mass properties
+    @property
+    def total_mass_kg(self) -> float:
+        return float(pin.computeTotalMass(self.pin_model))
+
+    def center_of_mass_in_world(self, body: BodyPose, joint_angles: Any) -> np.ndarray:
+        """``(3,)`` whole-robot centre of mass [m]."""
+        return np.array(pin.centerOfMass(self.pin_model, self.pin_data, self.configuration(body, joint_angles)))
+
+    def inertia_about_com_in_world(self, body: BodyPose, joint_angles: Any) -> np.ndarray:
+        """``(3, 3)`` whole-robot rotational inertia about its centre of mass, world axes [kg m^2]."""
+        q = self.configuration(body, joint_angles)
+        pin.ccrba(self.pin_model, self.pin_data, q, np.zeros(self.pin_model.nv))
+        return np.array(self.pin_data.Ig.inertia)
+
+    def mass_matrix(self, body: BodyPose, joint_angles: Any) -> np.ndarray:
+        """``(18, 18)`` joint-space inertia matrix (velocity layout of :meth:`foot_jacobians_in_world`),
+        with the reflected motor inertia on the joint diagonal. Its joint block is the fixed-base
+        mass matrix."""
+        M = pin.crba(self.pin_model, self.pin_data, self.configuration(body, joint_angles))
+        M = np.triu(M) + np.triu(M, 1).T
+        cols = np.concatenate([np.arange(6), self.v_index])
+        return M[np.ix_(cols, cols)]
+
+    def gravity_torques(self, body: BodyPose, joint_angles: Any) -> np.ndarray:
+        """``(18,)`` generalized gravity ``g(q)`` (base wrench in body axes, then the 12 joints)."""
+        g = pin.computeGeneralizedGravity(self.pin_model, self.pin_data, self.configuration(body, joint_angles))
+        return np.concatenate([g[:6], g[self.v_index]])
+
+    def static_stance_torques(self, body: BodyPose, joint_angles: Any, stance: Any = (True, True, True, True)) -> np.ndarray:
+        """``(12,)`` joint torques [N m] holding the robot still on point feet (the stance legs), with
+        the least-squares foot forces that balance gravity (no friction limits checked).
+
+        Solves ``g(q) = S^T tau + sum_i J_i^T f_i`` for the forces ``f`` from the six base rows
+        (minimum norm), then ``tau`` from the joint rows. Swing legs carry no force.
+        """
+        s = np.asarray(stance, dtype=bool)
+        if s.shape != (4,) or not s.any():
+            raise InvalidInputError("stance", "must be 4 booleans with at least one stance foot", s.tolist())
+        g = self.gravity_torques(body, joint_angles)
+        J = self.foot_jacobians_in_world(body, joint_angles)[s]  # (k, 3, 18)
+        Jt = np.concatenate(list(J), axis=0).T  # (18, 3k)
+        forces, *_ = np.linalg.lstsq(Jt[:6], g[:6], rcond=None)
+        return g[6:] - Jt[6:] @ forces
+
+
+@functools.lru_cache(maxsize=1)
+def default_kinematics() -> DogKinematics:
+    """The shared :class:`DogKinematics` of ``urdf/littledog.urdf`` (built on first use)."""
+    return DogKinematics()
+
+
+def leg_jacobians_in_body(joint_angles: Any) -> np.ndarray:
+    """``(4, 3, 3)`` leg Jacobians (foot centre in the body frame w.r.t. the leg's joints), from
+    the shared Pinocchio model."""
+    return default_kinematics().leg_jacobians_in_body(joint_angles)
+
+
+def standing_body_height_m(params: DogParameters = PARAMETERS) -> float:
+    """Height [m] of the body origin above flat ground in the standing pose with a level body:
+    mean depth of the foot-sphere centres below the body plus the foot radius."""
+    feet = foot_positions_in_body(params.standing_joint_angles(), params)
+    return float(-feet[:, 2].mean() + params.foot_radius_m)
