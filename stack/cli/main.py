@@ -32,6 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
     from stack.cli import maze as maze_cli
 
     maze_cli.register(domains)
+    from stack.cli import terrain as terrain_cli  # `stack terrain ...` (stack/cli/terrain.py)
+    terrain_cli.register(domains)
     return parser
 
 
