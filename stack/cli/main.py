@@ -34,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     maze_cli.register(domains)
     from stack.cli import terrain as terrain_cli  # `stack terrain ...` (stack/cli/terrain.py)
     terrain_cli.register(domains)
+    from stack.cli import dog as dog_cli  # `stack dog ...` (stack/cli/dog.py)
+    dog_cli.register(domains)
     return parser
 
 

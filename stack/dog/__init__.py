@@ -40,3 +40,24 @@ __all__ = [
     "leg_index",
     "leg_joint_slice",
 ]
+
+# The backend interface (issue 5 §4; docs/dog_backend.md): plain numpy and dataclasses, no simulator.
+# The implementations are imported explicitly: ``stack.dog.pybullet_backend`` (PyBullet) and
+# ``stack.dog.fake_backend`` (kinematic fake for controller tests).
+from stack.dog.backend import (
+    COMMAND_PERIOD_S,
+    PD_PERIOD_S,
+    JointCommand,
+    QuadrupedBackend,
+    QuadrupedState,
+    pd_torques,
+)
+
+__all__ += [
+    "COMMAND_PERIOD_S",
+    "PD_PERIOD_S",
+    "JointCommand",
+    "QuadrupedBackend",
+    "QuadrupedState",
+    "pd_torques",
+]
