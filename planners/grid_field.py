@@ -1,17 +1,46 @@
 """A scalar field sampled on a regular 2-D grid over positions, looked up by nearest cell.
 
 Used for the A* heuristic (goal distance) and the hole-proximity cost (thesis §3.3.1): building
-the field once and indexing it is much cheaper than geometric queries inside the search.
+the field once and indexing it is much cheaper than geometric queries inside the search. The
+lookup is a compiled (numba) kernel; :func:`field_value` is the scalar form that other compiled
+code (the A* expansion kernel) calls directly.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 from scipy import ndimage
 
-__all__ = ["GridField", "fill_blocked_from_nearest"]
+__all__ = ["GridField", "fill_blocked_from_nearest", "field_value"]
+
+
+@nb.njit(cache=True)
+def field_value(values, resolution_m, origin_x, origin_y, x, y):
+    """``values`` at the cell nearest to position ``(x, y)``, clamped to the grid (the scalar form
+    of :meth:`GridField.__call__`, bit-identical to it: round half to even, clamp, truncate)."""
+    fi = np.rint((x - origin_x) / resolution_m)
+    fj = np.rint((y - origin_y) / resolution_m)
+    if fi < 0.0:
+        fi = 0.0
+    if fi > values.shape[0] - 1:
+        fi = values.shape[0] - 1
+    if fj < 0.0:
+        fj = 0.0
+    if fj > values.shape[1] - 1:
+        fj = values.shape[1] - 1
+    return values[int(fi), int(fj)]
+
+
+@nb.njit(cache=True)
+def _field_values(values, resolution_m, origin_x, origin_y, states):
+    n = states.shape[0]
+    out = np.empty(n, dtype=values.dtype)
+    for i in range(n):
+        out[i] = field_value(values, resolution_m, origin_x, origin_y, states[i, 0], states[i, 1])
+    return out
 
 
 @dataclass(frozen=True)
@@ -25,8 +54,15 @@ class GridField:
 
     def __call__(self, states: np.ndarray) -> np.ndarray:
         states = np.asarray(states, dtype=np.float64)
+        if states.ndim != 2 or states.shape[1] < 2:
+            raise ValueError("states must have shape (N, >=2)")
+        return _field_values(self.values, float(self.resolution_m), float(self.origin_m[0]),
+                             float(self.origin_m[1]), states)
+
+    def lookup_numpy(self, states: np.ndarray) -> np.ndarray:
+        """The same lookup in plain numpy (the reference the compiled kernel is tested against)."""
+        states = np.asarray(states, dtype=np.float64)
         nx, ny = self.values.shape
-        # Clamp in floating point first (ufuncs: much cheaper than np.clip on small arrays).
         fi = np.minimum(np.maximum(np.rint((states[:, 0] - self.origin_m[0]) / self.resolution_m), 0.0), nx - 1)
         fj = np.minimum(np.maximum(np.rint((states[:, 1] - self.origin_m[1]) / self.resolution_m), 0.0), ny - 1)
         return self.values[fi.astype(np.int64), fj.astype(np.int64)]
