@@ -60,3 +60,43 @@ def test_bench_ompl_quick():
 def test_exp_maze_hardware_quick(tmp_path):
     run_script("exp_maze_hardware.py", "--quick", "--out", tmp_path / "o", "--work", tmp_path / "w", timeout=600)
     assert (tmp_path / "o" / "maze_pybullet_learning.json").exists()
+
+
+def test_exp_maze_transfer_quick(tmp_path):
+    # --quick on a pool of the generator's default (fast to draw) mazes, one test maze, one
+    # training count: the whole pipeline (pool, training cache, runs, resume, figures, JSON).
+    args = ("--quick", "--difficulty", "medium", "--min-path", "0.15", "--max-path", "0.40", "--tests", "1",
+            "--train-counts", "1", "--max-sweeps", "300", "--train-sweeps", "300",
+            "--work", tmp_path / "w", "--out", tmp_path / "o", "--cache", tmp_path / "c")
+    out = run_script("exp_maze_transfer.py", *args)
+    assert "runs done: 8/8" in out
+    summary = json.loads((tmp_path / "o" / "dp_transfer.json").read_text())
+    assert summary["runs_done"] == summary["runs_total"] == 8
+    assert set(summary["fig2_4"]) == {"sequence_0", "sequence_1", "sequence_0_policy_trials"}
+    assert summary["fig2_4"]["sequence_0"]["n_train"] == [1]
+    for name in ("fig2_3_reward_curves", "fig2_4_relative_computation", "fig2_5_descriptions", "fig2_6_actions",
+                 "fig2_7_full_update_fraction"):
+        assert (tmp_path / "o" / f"{name}.png").stat().st_size > 10_000
+    # Resume: a second call redoes only the run whose result file is gone.
+    (tmp_path / "w" / "runs" / "test00_transfer_velocity_a9_f0.02_values_seq0_n01.json").unlink()
+    assert "runs: 7 done, 1 to do" in run_script("exp_maze_transfer.py", *args)
+    assert json.loads((tmp_path / "o" / "dp_transfer.json").read_text())["fig2_7"] == summary["fig2_7"]
+
+
+def test_bench_dog_ik_quick():
+    out = run_script("bench_dog_ik.py", "--calls", "200", "--batch", "1000")
+    assert "IK" in out
+
+
+def test_bench_dog_backend_quick():
+    out = run_script("bench_dog_backend.py", "--seconds", "0.5", "--repeats", "1")
+    assert "x" in out
+
+
+def test_render_dog_stand(tmp_path):
+    out = run_script("render_dog_stand.py", "--seconds", "0.2", "--size", "160", "120", "--out", tmp_path / "d.png")
+    assert "fell: False" in out and (tmp_path / "d.png").stat().st_size > 1000
+
+
+def test_bench_terrain_queries():
+    assert "grid_sphere" in run_script("bench_terrain.py", "--only", "queries", "--repeats", "1")

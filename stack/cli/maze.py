@@ -422,3 +422,7 @@ def register(domains: argparse._SubParsersAction) -> None:
     p.add_argument("--difficulty", choices=("easy", "medium", "hard"), default="medium")
     p.add_argument("--overwrite", action="store_true", help="replace an existing pool in --out")
     p.set_defaults(handler=_cmd_pool)
+
+    from stack.cli import maze_dp  # `stack maze dp` (thesis ch. 2; stack/cli/maze_dp.py)
+
+    maze_dp.register(commands)

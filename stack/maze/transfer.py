@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from planners.dp import RegularGrid
 from stack.errors import InvalidInputError
 from stack.maze.dp import MazeDP
 from stack.maze.features import FeatureConfig, LocalDescription, make_description
@@ -107,11 +108,32 @@ def _check_problem(maze: Maze, mdp: MazeDP) -> None:
         raise InvalidInputError("mdp", f"was built for maze {mdp.maze.name!r}, not {maze.name!r}")
 
 
-def _node_array(values: np.ndarray, mdp: MazeDP, name: str) -> np.ndarray:
+def _node_array(values: np.ndarray, n_states: int, name: str) -> np.ndarray:
     a = np.asarray(values).reshape(-1)
-    if a.shape[0] != mdp.n_states:
-        raise InvalidInputError(name, f"must have one entry per grid node ({mdp.n_states})", a.shape)
+    if a.shape[0] != n_states:
+        raise InvalidInputError(name, f"must have one entry per grid node ({n_states})", a.shape)
     return a
+
+
+def _grid_training_nodes(maze: Maze, grid: RegularGrid, values: np.ndarray | None, informed_value_threshold: float,
+                         informed: np.ndarray | None) -> np.ndarray:
+    axes = grid.axes()
+    # Positions are the (x, y) grid; evaluate the geometry once per position.
+    xx, yy = np.meshgrid(axes[0], axes[1], indexing="ij")
+    positions = np.stack([xx.ravel(), yy.ravel()], axis=1)
+    geometry = MazeGeometry(maze)
+    ok_position = geometry.is_legal(positions) & ~geometry.in_goal(positions)
+    per_position = grid.counts[2] * grid.counts[3]
+    ok = np.repeat(ok_position, per_position)
+    if values is not None:
+        v = _node_array(values, grid.n_nodes, "values").astype(np.float64)
+        ok &= np.isfinite(v) & (v > informed_value_threshold)
+    if informed is not None:
+        mask = _node_array(informed, grid.n_nodes, "informed")
+        if mask.dtype != np.bool_:
+            raise InvalidInputError("informed", "must be a boolean mask", mask.dtype)
+        ok &= mask
+    return np.flatnonzero(ok)
 
 
 def training_nodes(maze: Maze, mdp: MazeDP, values: np.ndarray | None = None, *,
@@ -122,23 +144,7 @@ def training_nodes(maze: Maze, mdp: MazeDP, values: np.ndarray | None = None, *,
     (e.g. ``goal_weight >= 0.5`` from :meth:`stack.maze.dp.MazeDP.value_iteration_informed`;
     see the module docstring)."""
     _check_problem(maze, mdp)
-    axes = mdp.grid.axes()
-    # Positions are the (x, y) grid; evaluate the geometry once per position.
-    xx, yy = np.meshgrid(axes[0], axes[1], indexing="ij")
-    positions = np.stack([xx.ravel(), yy.ravel()], axis=1)
-    geometry = MazeGeometry(maze)
-    ok_position = geometry.is_legal(positions) & ~geometry.in_goal(positions)
-    per_position = mdp.grid.counts[2] * mdp.grid.counts[3]
-    ok = np.repeat(ok_position, per_position)
-    if values is not None:
-        v = _node_array(values, mdp, "values").astype(np.float64)
-        ok &= np.isfinite(v) & (v > informed_value_threshold)
-    if informed is not None:
-        mask = _node_array(informed, mdp, "informed")
-        if mask.dtype != np.bool_:
-            raise InvalidInputError("informed", "must be a boolean mask", mask.dtype)
-        ok &= mask
-    return np.flatnonzero(ok)
+    return _grid_training_nodes(maze, mdp.grid, values, informed_value_threshold, informed)
 
 
 class IntermediatePolicy:
@@ -203,18 +209,32 @@ class IntermediatePolicy:
         and/or an ``informed`` boolean mask over the nodes (:func:`training_nodes`). Returns the
         number of samples added."""
         _check_problem(maze, mdp)
-        pi = _node_array(policy, mdp, "policy")
-        if not np.issubdtype(pi.dtype, np.integer) or pi.min(initial=0) < 0 or pi.max(initial=0) >= mdp.n_actions:
-            raise InvalidInputError("policy", f"must hold action indices in [0, {mdp.n_actions})")
-        nodes = training_nodes(maze, mdp, values, informed_value_threshold=self.config.informed_value_threshold,
-                               informed=informed)
+        return self.add_solution(maze, mdp.grid, mdp.actions, policy, values=values, informed=informed)
+
+    def add_solution(self, maze: Maze, grid: RegularGrid, actions_n: np.ndarray, policy: np.ndarray, *,
+                     values: np.ndarray | None = None, informed: np.ndarray | None = None) -> int:
+        """:meth:`add_maze` without the DP problem: the maze's state ``grid``, the discrete action
+        set ``actions_n (A, 2)`` [N] the ``policy`` indexes, and the same optional filters (for a
+        cached solution, :class:`stack.maze.dp_protocol.ViSolution`, whose transitions are not
+        needed). Returns the number of samples added."""
+        if not isinstance(maze, Maze):
+            raise InvalidInputError("maze", "must be a Maze", type(maze).__name__)
+        if not isinstance(grid, RegularGrid):
+            raise InvalidInputError("grid", "must be a RegularGrid", type(grid).__name__)
+        acts = np.asarray(actions_n, dtype=np.float64)
+        if acts.ndim != 2 or acts.shape[1] != 2 or acts.shape[0] < 1:
+            raise InvalidInputError("actions_n", "must have shape (A, 2)", acts.shape)
+        pi = _node_array(policy, grid.n_nodes, "policy")
+        if not np.issubdtype(pi.dtype, np.integer) or pi.min(initial=0) < 0 or pi.max(initial=0) >= acts.shape[0]:
+            raise InvalidInputError("policy", f"must hold action indices in [0, {acts.shape[0]})")
+        nodes = _grid_training_nodes(maze, grid, values, self.config.informed_value_threshold, informed)
         m = self.config.max_samples_per_maze
         if m is not None and nodes.size > m:
             rng = np.random.default_rng(np.random.SeedSequence([self.config.seed, self.n_mazes]))
             nodes = np.sort(rng.choice(nodes, size=m, replace=False))
         description = self.describe(maze)
-        states = mdp.grid.nodes()[nodes]
-        self.add(description.features(states), description.to_local(states, mdp.actions[pi[nodes]]))
+        states = grid.nodes()[nodes]
+        self.add(description.features(states), description.to_local(states, acts[pi[nodes]]))
         self.n_mazes += 1
         return int(nodes.size)
 
