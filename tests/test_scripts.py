@@ -21,6 +21,7 @@ def run_script(name, *args, timeout=300):
 
 
 def test_demo(tmp_path):
+    tmp_path = tmp_path / "not" / "yet"  # a fresh clone has no results/ directory
     out = run_script("demo.py", "--runs", "10", "--out", tmp_path)
     assert "successes per 10 starts" in out
     for name in ("maze_a_library.sqlite", "learning_curve.png", "library_evolution.png", "trace.png"):

@@ -75,6 +75,8 @@ def run_sequence(maze, *, runs: int, noise: float, seed: int, library_path: Path
     """``runs`` starts on the analytic plant from an empty library stored at ``library_path``, with
     the library ``policy``. Returns (numbers, library snapshots at the starts in ``snapshot_at``,
     run records)."""
+    library_path = Path(library_path)
+    library_path.parent.mkdir(parents=True, exist_ok=True)
     if library_path.exists():
         library_path.unlink()
     store = open_maze_store(library_path, maze)
