@@ -43,6 +43,7 @@ from stack.maze.transfer_experiment import (
     ensure_pool,
     load_results,
     plan_tasks,
+    policy_agreement,
     quick_config,
     relative_computation,
     run_task,
@@ -263,6 +264,11 @@ def summarise(config: ExperimentConfig, results: dict[str, dict], pool, training
                                for f, r in fig27.items()}, out / "fig2_7_full_update_fraction.png",
                               title=f"Fig. 2.7: fraction of full updates per sweep, test maze {name}")
 
+    # How good the initial policies are (agreement with the test maze's own value-iteration policy).
+    if not args.no_agreement:
+        summary["initial_policy_agreement"] = [
+            policy_agreement(config, pool, args.cache, test=t, features=d, sequence=s) for d in ("velocity", "quadrant")]
+
     # Target.
     main = fig24.get("sequence_0")
     checks = {}
@@ -294,6 +300,9 @@ def _print_summary(summary: dict, config: ExperimentConfig) -> None:
     for key in ("fig2_5", "fig2_6", "fig2_7"):
         parts = [f"{k}: {v['mean']}" for k, v in summary[key].items() if isinstance(v, dict) and "mean" in v]
         print(f"{key} (test {summary[key]['test']}): " + "; ".join(parts))
+    for a in summary.get("initial_policy_agreement", []):
+        print(f"initial policy = the test maze's own greedy action ({a['features']}, test {a['test']}): "
+              f"{a['agreement']} of {a['nodes']} informed nodes (chance {a['chance']})")
     print(f"target (<= {TARGET} at >= 5 training mazes, 9 actions): {summary['target']['holds']}")
 
 
@@ -319,6 +328,8 @@ def main() -> int:
     parser.add_argument("--max-sweeps", type=int, default=None, help="sweep budget (default 1000)")
     parser.add_argument("--train-sweeps", type=int, default=None,
                         help="value-iteration sweeps per training maze (default 1000; quick 600)")
+    parser.add_argument("--no-agreement", action="store_true",
+                        help="skip the initial-policy agreement diagnostic (solves the figure test maze by VI)")
     parser.add_argument("--summary-only", action="store_true", help="only redraw figures and JSON from the results")
     args = parser.parse_args()
 

@@ -202,3 +202,40 @@ def test_relative_computation_charges_unsolved_runs_the_whole_budget():
     results[RunSpec(test=1, method="vi").run_id()] = doc(False, None, 5000)
     rel = relative_computation(config, results)
     assert rel["vi_unsolved_mazes"] == [1] and rel["mean"] == [pytest.approx(0.1), pytest.approx(0.6)]
+
+
+@pytest.mark.parametrize("structured", [True, False])
+def test_classifier_queries_with_an_undefined_goal_direction_are_exact(structured):
+    """Queries whose goal direction is zero (goal unreachable) take a shortcut in
+    ``IntermediatePolicy.query`` (the other features, per class of samples); it returns a true
+    nearest neighbour (brute force), for samples with unit-or-zero goal directions and, as a
+    fallback to the plain tree, for samples without that structure."""
+    import numpy as np
+
+    from stack.maze import parse_maze
+    from stack.maze.transfer import IntermediatePolicy
+
+    rng = np.random.default_rng(7)
+    clf = IntermediatePolicy("velocity")
+    clf.describe(parse_maze(TRAIN))  # fixes the layout: speed, goal (2), wall (2), hole (2)
+
+    def rows(n, zero_fraction):
+        f = rng.uniform(-1, 1, (n, 7))
+        f[:, 0] = rng.uniform(0, 0.07, n)
+        angle = rng.uniform(0, 2 * np.pi, n)
+        f[:, 1], f[:, 2] = np.cos(angle), np.sin(angle)
+        if not structured:
+            f[:, 1:3] *= rng.uniform(0.2, 1.0, (n, 1))
+        f[rng.random(n) < zero_fraction, 1:3] = 0.0
+        return f
+
+    data = rows(3000, 0.05)
+    clf.add(data, rng.uniform(-0.001, 0.001, (3000, 2)))
+    queries = rows(800, 0.5)
+    actions, distance, index = clf.query(queries)
+    scaled_data, scaled_q = data * clf.feature_weights, queries * clf.feature_weights
+    brute = np.sqrt(((scaled_q[:, None, :] - scaled_data[None, :, :]) ** 2).sum(axis=2))
+    np.testing.assert_allclose(distance, brute.min(axis=1), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(brute[np.arange(800), index], brute.min(axis=1), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(np.argmin(brute, axis=1), index)  # no ties in random data
+    assert (np.all(queries[:, 1:3] == 0, axis=1)).sum() > 300

@@ -41,7 +41,12 @@ from stack.maze.features import FeatureConfig, LocalDescription, make_descriptio
 from stack.maze.geometry import MazeGeometry
 from stack.maze.layout import Maze
 
-__all__ = ["TransferConfig", "IntermediatePolicy", "training_nodes", "initial_policy"]
+__all__ = ["TransferConfig", "IntermediatePolicy", "training_nodes", "initial_policy", "UNIT_OR_ZERO_FEATURES"]
+
+#: Feature groups that are, in every row, either a unit vector or exactly zero (by description):
+#: the velocity description's goal direction is zero where the goal is unreachable. Queries whose
+#: group is zero are answered exactly in the other features (see :meth:`IntermediatePolicy.query`).
+UNIT_OR_ZERO_FEATURES: dict[str, tuple[str, ...]] = {"velocity": ("goal_forward", "goal_right")}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -169,6 +174,8 @@ class IntermediatePolicy:
         self._tree: cKDTree | None = None
         self._all_actions: np.ndarray | None = None
         self._weights: np.ndarray | None = None
+        self._group: np.ndarray | None = None  # columns of the unit-or-zero group (scaled space)
+        self._reduced: list[tuple[cKDTree, np.ndarray, float]] | None = None
         self.n_mazes = 0
 
     # ------------------------------------------------------------------ building
@@ -179,6 +186,9 @@ class IntermediatePolicy:
             scale = self.config.velocity_scale_m_s
             self._weights = np.array([1.0 / scale if (u == "m/s" and scale is not None) else 1.0
                                       for u in d.feature_units])
+            names = UNIT_OR_ZERO_FEATURES.get(self.description_name, ())
+            if names and all(n in d.feature_names for n in names):
+                self._group = np.array([d.feature_names.index(n) for n in names])
         return d
 
     @property
@@ -201,6 +211,7 @@ class IntermediatePolicy:
         self._features.append(f * self._weights)
         self._actions.append(a)
         self._tree = None
+        self._reduced = None
 
     def add_maze(self, maze: Maze, mdp: MazeDP, policy: np.ndarray, *, values: np.ndarray | None = None,
                  informed: np.ndarray | None = None) -> int:
@@ -248,19 +259,73 @@ class IntermediatePolicy:
             data = np.concatenate(self._features)
             self._all_actions = np.concatenate(self._actions)
             self._tree = cKDTree(data, leafsize=self.config.leafsize, balanced_tree=self.config.balanced_tree)
+            self._reduced = self._build_reduced(data)
         return self._tree
+
+    def _build_reduced(self, data: np.ndarray) -> list[tuple[cKDTree, np.ndarray, float]]:
+        """For queries whose unit-or-zero group is zero: trees over the other features, one per
+        class of samples (group zero: constant 0; group a unit vector: constant ``|g|^2``); empty
+        when the samples do not have that structure."""
+        if self._group is None:
+            return []
+        g2 = np.einsum("ij,ij->i", data[:, self._group], data[:, self._group])
+        zero = g2 == 0.0
+        if (~zero).any():
+            c = float(g2[~zero][0])
+            if not np.all(np.abs(g2[~zero] - c) <= 1e-12 * max(c, 1.0)):
+                return []  # not unit-or-zero: no shortcut
+        keep = np.setdiff1d(np.arange(data.shape[1]), self._group)
+        classes = []
+        for mask, const in ((zero, 0.0), (~zero, float(g2[~zero][0]) if (~zero).any() else 0.0)):
+            if mask.any():
+                rows = np.flatnonzero(mask)
+                tree = cKDTree(data[rows][:, keep], leafsize=self.config.leafsize,
+                               balanced_tree=self.config.balanced_tree)
+                classes.append((tree, rows, const))
+        return classes
 
     # ------------------------------------------------------------------ querying
     def query(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Nearest training sample of each unscaled feature row ``(N, d)``: its local action
-        ``(N, 2)`` [N], the distance in the scaled feature space ``(N,)`` and its sample index."""
+        ``(N, 2)`` [N], the distance in the scaled feature space ``(N,)`` and its sample index.
+
+        Exact (``eps=0``). Rows whose unit-or-zero group (:data:`UNIT_OR_ZERO_FEATURES`: the
+        velocity description's goal direction, zero where the goal is unreachable) is zero are far
+        from every sample with a goal direction, which makes the kd-tree search visit most of the
+        tree (~3 ms a query instead of ~30 µs). For them the group adds the same ``|g|^2`` (1 for a
+        unit vector, 0 for a zero one) to the squared distance to every sample of a class, so the
+        nearest sample is found in the other features with one tree per class and the classes
+        compared by ``d^2 + |g|^2`` (ties: the lower sample index): the same nearest neighbour, up
+        to rounding of ``|g|^2 = 1`` (1e-16)."""
         tree = self._build()
         f = np.asarray(features, dtype=np.float64)
         if f.ndim != 2 or f.shape[1] != self._weights.shape[0]:
             raise InvalidInputError("features", f"must have shape (N, {self._weights.shape[0]})", f.shape)
-        distance, index = tree.query(f * self._weights, k=1, eps=self.config.eps, workers=self.config.workers)
-        index = np.asarray(index, dtype=np.int64)
-        return self._all_actions[index], np.asarray(distance), index
+        q = f * self._weights
+        n = q.shape[0]
+        distance = np.empty(n)
+        index = np.empty(n, dtype=np.int64)
+        zero_group = np.zeros(n, dtype=bool)
+        if self._reduced:
+            zero_group = ~np.any(q[:, self._group] != 0.0, axis=1)
+        rest = ~zero_group
+        if rest.any():
+            d, i = tree.query(q[rest], k=1, eps=self.config.eps, workers=self.config.workers)
+            distance[rest], index[rest] = d, i
+        if zero_group.any():
+            keep = np.setdiff1d(np.arange(q.shape[1]), self._group)
+            qz = q[zero_group][:, keep]
+            best_d2 = np.full(qz.shape[0], np.inf)
+            best_i = np.full(qz.shape[0], np.iinfo(np.int64).max)
+            for sub, rows, const in self._reduced:
+                d, i = sub.query(qz, k=1, eps=self.config.eps, workers=self.config.workers)
+                d2 = np.asarray(d) ** 2 + const
+                gi = rows[np.asarray(i, dtype=np.int64)]
+                better = (d2 < best_d2) | ((d2 == best_d2) & (gi < best_i))
+                best_d2 = np.where(better, d2, best_d2)
+                best_i = np.where(better, gi, best_i)
+            distance[zero_group], index[zero_group] = np.sqrt(best_d2), best_i
+        return self._all_actions[index], distance, index
 
 
 def initial_policy(maze: Maze, mdp: MazeDP, classifier: IntermediatePolicy,

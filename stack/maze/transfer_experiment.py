@@ -64,6 +64,7 @@ __all__ = [
     "run_task",
     "solve_training_task",
     "training_jobs",
+    "policy_agreement",
     "result_path",
     "load_results",
     "charged_backups",
@@ -548,6 +549,32 @@ def plan_tasks(config: ExperimentConfig, work_dir: str | Path) -> tuple[list[Tas
     tasks = [Task(test=g[0], n_actions=g[1], features=g[2], sequence=g[3], runs=tuple(r)) for g, r in todo.items()]
     tasks.sort(key=lambda t: -t.cost)
     return tasks, done
+
+
+def policy_agreement(config: ExperimentConfig, pool: Pool, cache_dir: str | Path, *, test: int,
+                     features: str = "velocity", n_actions: int = 9, sequence: int = 0) -> dict:
+    """How good the transferred initial policies are on one test maze, per training count: the
+    fraction of the test maze's training nodes (legal, non-terminal, value from the goal after
+    ``config.training_sweeps`` sweeps of value iteration on the test maze itself, cached) where the
+    initial policy takes the test maze's own greedy action; and the same for random policies (the
+    chance level, 1 / A). Uses the initial policies cached by :func:`run_task` (None where
+    missing)."""
+    from stack.maze.transfer import training_nodes
+
+    maze = pool.test[test]
+    dp_config = config.dp_config(n_actions)
+    dp = build_maze_dp(maze, dp_config)
+    own = solve_value_iteration(maze, dp_config=dp_config, sweeps=config.training_sweeps, cache_dir=cache_dir, dp=dp)
+    nodes = training_nodes(maze, dp, own.values, informed=own.goal_weight >= 0.5)
+    out = {"test": test, "features": features, "n_actions": n_actions, "sequence": sequence,
+           "nodes": int(nodes.size), "n_train": list(config.train_counts), "agreement": [],
+           "chance": round(1.0 / n_actions, 4), "own_trial_reward": own.trial_reward}
+    for n in config.train_counts:
+        train = [pool.train[i] for i in config.sequences[sequence][:n]]
+        hit = cached_transferred_policy(maze, dp, train, features=features, cache_dir=Path(cache_dir) / "policies",
+                                        sweeps=config.training_sweeps)
+        out["agreement"].append(None if hit is None else round(float(np.mean(hit[0][nodes] == own.policy[nodes])), 4))
+    return out
 
 
 def training_jobs(config: ExperimentConfig) -> list[tuple[int, int]]:
