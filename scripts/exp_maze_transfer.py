@@ -162,7 +162,7 @@ def summarise(config: ExperimentConfig, results: dict[str, dict], pool, training
     t, s = config.figure_test, config.figure_sequence
     f0 = config.protocol.full_backup_fraction
     summary: dict = {
-        "command": "scripts/exp_maze_transfer.py " + " ".join(sys.argv[1:]),
+        "invocation": "scripts/exp_maze_transfer.py " + " ".join(sys.argv[1:]),
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}",
         "elapsed_s_this_invocation": round(elapsed_s, 1),
         "config": {
@@ -233,10 +233,11 @@ def summarise(config: ExperimentConfig, results: dict[str, dict], pool, training
             "color": "0.45"}
     summary["fig2_4"] = fig24
     n_states = vi["n_states"] if vi is not None else 0
-    floors = {"one GPI sweep / one VI sweep": _sweep_cost_ratio(n_states, 9, f0)} if n_states else {}
+    floors = {"GPI sweep / VI sweep (both solved at the same trial)": _sweep_cost_ratio(n_states, 9, f0)} \
+        if n_states else {}
     save_relative_computation(series, out / "fig2_4_relative_computation.png", target=TARGET, floors=floors,
-                              title=f"Fig. 2.4: relative computation, mean over {len(config.tests)} test mazes "
-                                    "(band: quartiles, seq. 0)")
+                              title=f"Fig. 2.4: relative computation, mean over {len(config.tests)} test mazes\n"
+                                    "(band: quartiles over the mazes, sequence 0)")
 
     # Fig. 2.5-2.7 (one test maze).
     one = [t]
@@ -251,7 +252,7 @@ def summarise(config: ExperimentConfig, results: dict[str, dict], pool, training
     summary["fig2_6"] = {"test": t, **fig26}
     fl26 = {}
     if n_states:
-        fl26 = {f"floor {a} actions": _sweep_cost_ratio(n_states, a, f0) for a in (9, 25)}
+        fl26 = {f"GPI / VI sweep, {a} actions": _sweep_cost_ratio(n_states, a, f0) for a in (9, 25)}
     summary["fig2_6"]["sweep_cost_ratio"] = fl26
     save_relative_computation({f"{a} actions": {"n_train": r["n_train"], "values": r["mean"], "unsolved": r["unsolved"]}
                                for a, r in ((9, fig26["9_actions"]), (25, fig26["25_actions"]))},
@@ -262,6 +263,8 @@ def summarise(config: ExperimentConfig, results: dict[str, dict], pool, training
     save_relative_computation({f"{100 * float(f):g} % full updates": {"n_train": r["n_train"], "values": r["mean"],
                                                                       "unsolved": r["unsolved"]}
                                for f, r in fig27.items()}, out / "fig2_7_full_update_fraction.png",
+                              floors={f"GPI / VI sweep at {100 * f:g} %": _sweep_cost_ratio(n_states, 9, f)
+                                      for f in config.fractions} if n_states else None,
                               title=f"Fig. 2.7: fraction of full updates per sweep, test maze {name}")
 
     # How good the initial policies are (agreement with the test maze's own value-iteration policy).
@@ -274,11 +277,11 @@ def summarise(config: ExperimentConfig, results: dict[str, dict], pool, training
     checks = {}
     for label, rel in fig24.items():
         vals = [(n, m) for n, m in zip(rel["n_train"], rel["mean"]) if n >= 5 and m is not None]
-        checks[label] = {"means_at_5_plus": vals, "holds": bool(vals) and all(m <= TARGET for _, m in vals)}
+        checks[label] = {"means_at_5_plus": vals, "holds": all(m <= TARGET for _, m in vals) if vals else None}
     summary["target"]["by_series"] = checks
     r9, r25 = fig26["9_actions"]["mean"], fig26["25_actions"]["mean"]
     summary["target"]["25_lower_than_9"] = [None if a is None or b is None else bool(b < a) for a, b in zip(r9, r25)]
-    summary["target"]["holds"] = bool(main and checks["sequence_0"]["holds"])
+    summary["target"]["holds"] = checks["sequence_0"]["holds"] if main else None
     # Times.
     walls = [d["result"]["wall_time_s"] for d in results.values()]
     qt = [d["initial_policy"]["query_time_s"] for d in results.values()
@@ -303,7 +306,9 @@ def _print_summary(summary: dict, config: ExperimentConfig) -> None:
     for a in summary.get("initial_policy_agreement", []):
         print(f"initial policy = the test maze's own greedy action ({a['features']}, test {a['test']}): "
               f"{a['agreement']} of {a['nodes']} informed nodes (chance {a['chance']})")
-    print(f"target (<= {TARGET} at >= 5 training mazes, 9 actions): {summary['target']['holds']}")
+    held = summary["target"]["holds"]
+    print(f"target (<= {TARGET} at >= 5 training mazes, 9 actions): "
+          f"{'n/a (no count >= 5)' if held is None else held}")
 
 
 # ----------------------------------------------------------------------------- main

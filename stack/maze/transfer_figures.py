@@ -71,7 +71,7 @@ def save_relative_computation(series: Mapping[str, Mapping[str, Sequence]], path
     cost of one GPI sweep relative to a value-iteration sweep: the protocol's floor when both
     solve at the same trial).
     """
-    fig = Figure(figsize=(6.4, 4.2), layout="constrained")
+    fig = Figure(figsize=(7.0, 4.4), layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
     for k, (label, s) in enumerate(series.items()):
@@ -89,9 +89,11 @@ def save_relative_computation(series: Mapping[str, Mapping[str, Sequence]], path
                             color=color)
     if target is not None:
         ax.axhline(target, color="#b2182b", lw=0.9, ls="--", label=f"target {target:g}")
-    for k, (label, y) in enumerate((floors or {}).items()):
+    for k, (label, y) in enumerate(sorted((floors or {}).items(), key=lambda item: item[1])):
         ax.axhline(y, color="0.5", lw=0.8, ls=":")
-        ax.text(ax.get_xlim()[1], y, f" {label}", va="center", ha="left", fontsize=7, color="0.4", clip_on=False)
+        x, ha = (0.99, "right") if k % 2 == 0 else (0.30, "left")  # alternate: close lines stay readable
+        ax.annotate(label, (x, y), xycoords=("axes fraction", "data"), textcoords="offset points", xytext=(0, 2),
+                    ha=ha, va="bottom", fontsize=7, color="0.35")
     ax.set_xlabel("training mazes")
     ax.set_ylabel(ylabel)
     ax.set_ylim(bottom=0)
