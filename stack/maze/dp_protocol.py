@@ -83,9 +83,10 @@ class ProtocolConfig:
         informed_threshold: GPI: goal weight from which a successor is informed (0.5; see
             ``docs/dp.md``).
         seed: GPI: seed of the ``numpy.random.Generator`` that draws the full-backup states.
-        gpi_trial: GPI trials follow ``"policy"`` (default: the current policy, the nearest
-            node's action) or ``"values"`` (one-step greedy lookahead on GPI's values, as value
-            iteration's trials).
+        gpi_trial: GPI trials are greedy on GPI's values, ``"values"`` (default; the one-step
+            lookahead value iteration's trials use, thesis §2.4: "the best action with respect to
+            the expected reward based on the current estimate of the value function"), or follow
+            its current policy, ``"policy"`` (the nearest node's action).
         stop_when_solved: stop after the first successful trial (the measurement needs no more;
             default False: the whole curve of fig. 2.3).
     """
@@ -97,7 +98,7 @@ class ProtocolConfig:
     full_backup_fraction: float = DEFAULT_FULL_BACKUP_FRACTION
     informed_threshold: float = DEFAULT_INFORMED_THRESHOLD
     seed: int = 0
-    gpi_trial: str = "policy"
+    gpi_trial: str = "values"
     stop_when_solved: bool = False
 
     def __post_init__(self) -> None:
