@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from stack.cli._args import integer, number
 from stack.errors import InvalidInputError
 from stack.maze.defaults import DEFAULT_NOISE_SCALE as DEFAULT_LEARN_NOISE
 
@@ -23,53 +24,19 @@ __all__ = ["register", "resolve_maze"]
 
 # ----------------------------------------------------------------------------- helpers
 def _finite_float(name: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
-        return value
-
-    return parse
+    return number(name)
 
 
 def _positive_float(name: str):
-    base = _finite_float(name)
-
-    def parse(text: str) -> float:
-        value = base(text)
-        if value <= 0:
-            raise argparse.ArgumentTypeError(f"{name} must be positive, got {text!r}")
-        return value
-
-    return parse
+    return number(name, low=0.0, low_open=True)
 
 
 def _nonnegative_float(name: str):
-    base = _finite_float(name)
-
-    def parse(text: str) -> float:
-        value = base(text)
-        if value < 0:
-            raise argparse.ArgumentTypeError(f"{name} must be >= 0, got {text!r}")
-        return value
-
-    return parse
+    return number(name, low=0.0)
 
 
 def _count(name: str, minimum: int = 0):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be an integer, got {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"{name} must be >= {minimum}, got {text!r}")
-        return value
-
-    return parse
+    return integer(name, minimum)
 
 
 def resolve_maze(text: str):

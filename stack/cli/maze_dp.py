@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from stack.cli._args import integer, number, seed
 from stack.errors import InvalidInputError
 
 __all__ = ["register"]
@@ -33,36 +34,11 @@ def _fraction(text: str) -> float:
 
 
 def _positive(name: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"{name} must be positive, got {text!r}")
-        return value
-
-    return parse
+    return number(name, low=0.0, low_open=True)
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--seed must be >= 0, got {text!r}")
-    return value
-
-
-def _sweeps(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"sweeps must be an integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"sweeps must be >= 1, got {text!r}")
-    return value
+_seed = seed
+_sweeps = integer("sweeps", 1)
 
 
 def _grid_config(args: argparse.Namespace):
