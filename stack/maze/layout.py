@@ -16,6 +16,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from stack._jsondoc import DocumentContext, json_type, read_json_file
 from stack.errors import MazeFormatError
 
 __all__ = [
@@ -136,63 +137,33 @@ _TOP_REQUIRED = ("format", "name", "board", "walls", "holes", "start", "goal")
 _TOP_ALLOWED = set(_TOP_REQUIRED) | {"ball"}
 
 
-class _Ctx:
+class _Ctx(DocumentContext):
     def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, field_name: str, reason: str, value: Any = None) -> MazeFormatError:
-        return MazeFormatError(field_name, reason, value, source=self.source)
+        super().__init__(MazeFormatError, source)
 
 
 def _require_mapping(ctx: _Ctx, value: Any, name: str) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ctx.fail(name, f"must be an object, not {type(value).__name__}", value)
-    return value
+    return ctx.mapping(value, name)
 
 
 def _check_keys(
     ctx: _Ctx, obj: Mapping[str, Any], name: str, required: tuple[str, ...], allowed: set[str]
 ) -> None:
-    for key in obj:
-        if not isinstance(key, str) or key not in allowed:
-            where = f"{name}.{key}" if name else str(key)
-            raise ctx.fail(where, f"unknown key (allowed: {', '.join(sorted(allowed))})")
-    for key in required:
-        if key not in obj:
-            where = f"{name}.{key}" if name else key
-            raise ctx.fail(where, "required key is missing")
+    ctx.keys(obj, name, required, allowed)
 
 
 def _number(ctx: _Ctx, value: Any, name: str, *, positive: bool = False) -> float:
-    # JSON booleans are not numbers (bool is a subclass of int in Python).
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ctx.fail(name, f"must be a number, not {_json_type(value)}", value)
-    number = float(value)
-    if not math.isfinite(number):
-        raise ctx.fail(name, "must be a finite number", value)
+    number = ctx.number(value, name)
     if positive and not number > 0.0:
         raise ctx.fail(name, "must be positive", value)
     return number
 
 
 def _point(ctx: _Ctx, value: Any, name: str) -> tuple[float, float]:
-    if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise ctx.fail(name, "must be a list of two numbers [x, y]", value)
-    return (_number(ctx, value[0], f"{name}[0]"), _number(ctx, value[1], f"{name}[1]"))
+    return ctx.pair(value, name, "a list of two numbers [x, y]")
 
 
-def _json_type(value: Any) -> str:
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, (list, tuple)):
-        return "a list"
-    if isinstance(value, Mapping):
-        return "an object"
-    return type(value).__name__
+_json_type = json_type
 
 
 def parse_maze(document: Any, *, source: str = "") -> Maze:
@@ -307,27 +278,8 @@ def load_maze(path: str | Path) -> Maze:
     Raises:
         MazeFormatError: unreadable file, invalid JSON or an invalid field.
     """
-    path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise MazeFormatError("file", "no such file", source=source) from None
-    except IsADirectoryError:
-        raise MazeFormatError("file", "is a directory, not a maze file", source=source) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MazeFormatError("file", f"cannot be read ({exc.__class__.__name__})", source=source) from None
-    try:
-        document = json.loads(text, parse_constant=_reject_constant)
-    except json.JSONDecodeError as exc:
-        raise MazeFormatError("file", f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}", source=source) from None
-    except ValueError as exc:  # NaN / Infinity literals
-        raise MazeFormatError("file", str(exc), source=source) from None
+    document, source = read_json_file(path, MazeFormatError, "a maze file")
     return parse_maze(document, source=source)
-
-
-def _reject_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not a valid JSON number")
 
 
 def maze_to_dict(maze: Maze) -> dict[str, Any]:

@@ -24,6 +24,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from stack._jsondoc import DocumentContext, json_type, read_json_file
 from stack.terrain.heightmap import MAX_CELLS, Heightmap, TerrainFormatError
 
 __all__ = [
@@ -262,61 +263,28 @@ _BOARD_REQUIRED = ("type", "position")
 _BOARD_ALLOWED = set(_BOARD_REQUIRED) | {"yaw_deg", "size", "elevation", "seed", "params"}
 
 
-class _Ctx:
+class _Ctx(DocumentContext):
     def __init__(self, source: str) -> None:
-        self.source = source
-
-    def fail(self, name: str, reason: str, value: Any = None) -> TerrainFormatError:
-        return TerrainFormatError(name, reason, value, source=self.source)
+        super().__init__(TerrainFormatError, source)
 
 
-def _json_type(value: Any) -> str:
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "a boolean"
-    if isinstance(value, str):
-        return "a string"
-    if isinstance(value, (list, tuple)):
-        return "a list"
-    if isinstance(value, Mapping):
-        return "an object"
-    return type(value).__name__
+_json_type = json_type
 
 
 def _mapping(ctx: _Ctx, value: Any, name: str) -> Mapping[str, Any]:
-    if not isinstance(value, Mapping):
-        raise ctx.fail(name, f"must be an object, not {_json_type(value)}", value)
-    return value
+    return ctx.mapping(value, name)
 
 
 def _keys(ctx: _Ctx, obj: Mapping[str, Any], name: str, required: tuple[str, ...], allowed: set[str]) -> None:
-    for key in obj:
-        if not isinstance(key, str) or key not in allowed:
-            where = f"{name}.{key}" if name else str(key)
-            listing = ", ".join(sorted(allowed)) if allowed else "none"
-            raise ctx.fail(where, f"unknown key (allowed: {listing})")
-    for key in required:
-        if key not in obj:
-            raise ctx.fail(f"{name}.{key}" if name else key, "required key is missing")
+    ctx.keys(obj, name, required, allowed)
 
 
 def _number(ctx: _Ctx, value: Any, name: str, **limits: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ctx.fail(name, f"must be a number, not {_json_type(value)}", value)
-    number = float(value)
-    if not math.isfinite(number):
-        raise ctx.fail(name, "must be a finite number", value)
-    for key, op, text in (("gt", float.__gt__, ">"), ("ge", float.__ge__, ">="), ("lt", float.__lt__, "<"), ("le", float.__le__, "<=")):
-        if key in limits and not op(number, float(limits[key])):
-            raise ctx.fail(name, f"must be {text} {limits[key]:g}", value)
-    return number
+    return ctx.number(value, name, **limits)
 
 
 def _pair(ctx: _Ctx, value: Any, name: str, **limits: Any) -> tuple[float, float]:
-    if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise ctx.fail(name, "must be a list of two numbers", value)
-    return (_number(ctx, value[0], f"{name}[0]", **limits), _number(ctx, value[1], f"{name}[1]", **limits))
+    return ctx.pair(value, name, **limits)
 
 
 def _parse_params(ctx: _Ctx, cls: type, doc: Any, name: str) -> Any:
@@ -438,27 +406,8 @@ def load_terrain_spec(path: str | Path) -> TerrainSpec:
     Raises:
         TerrainFormatError: unreadable file, invalid JSON or an invalid field.
     """
-    path = Path(path)
-    source = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise TerrainFormatError("file", "no such file", source=source) from None
-    except IsADirectoryError:
-        raise TerrainFormatError("file", "is a directory, not a terrain spec", source=source) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TerrainFormatError("file", f"cannot be read as UTF-8 text ({exc.__class__.__name__})", source=source) from None
-    try:
-        document = json.loads(text, parse_constant=_reject_constant)
-    except json.JSONDecodeError as exc:
-        raise TerrainFormatError("file", f"invalid JSON at line {exc.lineno} column {exc.colno}: {exc.msg}", source=source) from None
-    except (ValueError, RecursionError) as exc:
-        raise TerrainFormatError("file", f"invalid JSON: {exc}", source=source) from None
+    document, source = read_json_file(path, TerrainFormatError, "a terrain spec")
     return parse_terrain_spec(document, source=source)
-
-
-def _reject_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not a valid JSON number")
 
 
 def _params_to_dict(params: Any) -> dict[str, Any]:
