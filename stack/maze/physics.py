@@ -646,49 +646,37 @@ def _step_single(state, action, noise, dt, caps, edges, holes, goal, params):
     return _step_one(state[0], state[1], state[2], state[3], fx, fy, dt, caps, edges, holes, goal, params)
 
 
+@nb.njit(cache=True, inline="always")
+def _step_row(i, states, actions, noise, use_noise, dt, caps, edges, holes, goal, params, out, status, t_end, bounces):
+    """One row of a batch step: its action plus speed-scaled noise, integrated by ``_step_one``."""
+    fx = actions[i, 0]
+    fy = actions[i, 1]
+    if use_noise:
+        speed = math.sqrt(states[i, 2] * states[i, 2] + states[i, 3] * states[i, 3])
+        fx += params[7] * speed * noise[i, 0]
+        fy += params[7] * speed * noise[i, 1]
+    x, y, vx, vy, st, te, nb_ = _step_one(
+        states[i, 0], states[i, 1], states[i, 2], states[i, 3], fx, fy, dt, caps, edges, holes, goal, params
+    )
+    out[i, 0] = x
+    out[i, 1] = y
+    out[i, 2] = vx
+    out[i, 3] = vy
+    status[i] = st
+    t_end[i] = te
+    bounces[i] = nb_
+
+
 @nb.njit(cache=True, parallel=True)
 def _step_many(states, actions, noise, use_noise, dt, caps, edges, holes, goal, params, out, status, t_end, bounces):
-    n = states.shape[0]
-    for i in nb.prange(n):
-        fx = actions[i, 0]
-        fy = actions[i, 1]
-        if use_noise:
-            speed = math.sqrt(states[i, 2] * states[i, 2] + states[i, 3] * states[i, 3])
-            fx += params[7] * speed * noise[i, 0]
-            fy += params[7] * speed * noise[i, 1]
-        x, y, vx, vy, st, te, nb_ = _step_one(
-            states[i, 0], states[i, 1], states[i, 2], states[i, 3], fx, fy, dt, caps, edges, holes, goal, params
-        )
-        out[i, 0] = x
-        out[i, 1] = y
-        out[i, 2] = vx
-        out[i, 3] = vy
-        status[i] = st
-        t_end[i] = te
-        bounces[i] = nb_
-
+    for i in nb.prange(states.shape[0]):
+        _step_row(i, states, actions, noise, use_noise, dt, caps, edges, holes, goal, params, out, status, t_end, bounces)
 
 
 @nb.njit(cache=True)
 def _step_many_serial(states, actions, noise, use_noise, dt, caps, edges, holes, goal, params, out, status, t_end, bounces):
-    n = states.shape[0]
-    for i in range(n):
-        fx = actions[i, 0]
-        fy = actions[i, 1]
-        if use_noise:
-            speed = math.sqrt(states[i, 2] * states[i, 2] + states[i, 3] * states[i, 3])
-            fx += params[7] * speed * noise[i, 0]
-            fy += params[7] * speed * noise[i, 1]
-        x, y, vx, vy, st, te, nb_ = _step_one(
-            states[i, 0], states[i, 1], states[i, 2], states[i, 3], fx, fy, dt, caps, edges, holes, goal, params
-        )
-        out[i, 0] = x
-        out[i, 1] = y
-        out[i, 2] = vx
-        out[i, 3] = vy
-        status[i] = st
-        t_end[i] = te
-        bounces[i] = nb_
+    for i in range(states.shape[0]):
+        _step_row(i, states, actions, noise, use_noise, dt, caps, edges, holes, goal, params, out, status, t_end, bounces)
 
 
 @nb.njit(cache=True)
