@@ -207,6 +207,29 @@ def test_dog_library_takes_arbitrary_arrays_and_checks_known_shapes(tmp_path):
         assert store.info()["pairs"] == 1
 
 
+def test_add_behaviors_is_one_transaction_all_or_none(tmp_path):
+    path = tmp_path / "many.sqlite"
+    rng = np.random.default_rng(5)
+    with BehaviorStore.create(path, **BINDING) as store:
+        items = [dict(kind="trajectory", planner="astar", origin="initial", arrays=trajectory(rng, 5 + k),
+                      meta={"k": k}) for k in range(4)]
+        ids = store.add_behaviors(items)
+        assert ids == sorted(ids) and len(set(ids)) == 4 and len(store) == 4
+        bad = [*items[:2], dict(kind="trajectory", planner="astar", origin="initial",
+                                arrays={**trajectory(rng, 5), "times": np.zeros(6)})]
+        with pytest.raises(StoreError) as excinfo:
+            store.add_behaviors(bad)
+        assert excinfo.value.field.startswith("items[2].arrays.times"), excinfo.value.field
+        assert len(store) == 4  # nothing of the refused batch was written
+        with pytest.raises(StoreError) as excinfo:
+            store.add_behaviors([{"kind": "trajectory"}])
+        assert excinfo.value.field == "items[0]"
+    with BehaviorStore.open(path, **BINDING, readonly=True) as store:
+        got = [store.get(i) for i in ids]
+        assert [g.meta["k"] for g in got] == [0, 1, 2, 3]
+        assert all(np.array_equal(g.arrays["states"], it["arrays"]["states"]) for g, it in zip(got, items))
+
+
 def test_info_library_info_and_format_info(tmp_path):
     path = tmp_path / "lib.sqlite"
     ids = make_store(path, n=2)

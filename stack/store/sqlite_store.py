@@ -403,6 +403,48 @@ class BehaviorStore:
         ``actions (T, 2)``, ``times (T+1,)``; extra arrays are kept). Any invalid argument raises
         :class:`StoreError` naming the field, before anything is written.
         """
+        return self.add_behaviors([dict(kind=kind, planner=planner, origin=origin, arrays=arrays, meta=meta)])[0]
+
+    def add_behaviors(self, items: Sequence[Mapping[str, Any]]) -> list[int]:
+        """Store several behaviours in **one** transaction (all or none); return their ids.
+
+        Each item has the keyword arguments of :meth:`add_behavior` (``kind``, ``planner``,
+        ``origin``, ``arrays``, optional ``meta``). Every item is validated before anything is
+        written, so an invalid one (the error names it: ``items[3].arrays.stance``) stores none.
+        The quadruped library appends a whole plan's steps this way (thesis §3.4.2).
+        """
+        src = self._src
+        prepared = []
+        for k, item in enumerate(items):
+            if not isinstance(item, Mapping):
+                raise StoreError(f"items[{k}]", "must be a mapping of add_behavior's arguments", type(item).__name__, source=src)
+            unknown = set(item) - {"kind", "planner", "origin", "arrays", "meta"}
+            if unknown or not {"kind", "planner", "origin", "arrays"} <= set(item):
+                raise StoreError(f"items[{k}]", "needs kind, planner, origin, arrays (and optional meta)", sorted(item), source=src)
+            try:
+                prepared.append(self._prepare_behavior(**item))
+            except StoreError as exc:
+                if len(items) == 1:
+                    raise
+                raise StoreError(f"items[{k}].{exc.field}", exc.reason, exc.value, source=src) from None
+        ids: list[int] = []
+        with self._write() as conn:
+            for kind, planner, origin, n_states, n_segments, meta_json, rows in prepared:
+                cur = conn.execute(
+                    "INSERT INTO behaviors (kind, planner, origin, created_at, n_states, n_segments, meta)"
+                    " VALUES (?, ?, ?, ?, ?, ?, ?)",
+                    (kind, planner, origin, _utc_now(), n_states, n_segments, meta_json),
+                )
+                behavior_id = int(cur.lastrowid)
+                conn.executemany(
+                    "INSERT INTO behavior_arrays (behavior_id, name, dtype, shape, data, crc32) VALUES (?, ?, ?, ?, ?, ?)",
+                    [(behavior_id, *row) for row in rows],
+                )
+                ids.append(behavior_id)
+        return ids
+
+    def _prepare_behavior(self, *, kind: str, planner: str, origin: str, arrays: Mapping[str, Any],
+                          meta: Mapping[str, Any] | None = None) -> tuple:
         src = self._src
         spec = self._spec
         if kind not in spec.kinds:
@@ -412,24 +454,13 @@ class BehaviorStore:
         if not isinstance(origin, str) or not _ORIGIN.match(origin):
             reason = "must be a lower-case identifier such as 'initial' or 'after_failure'"
             raise StoreError("origin", reason, origin, source=src)
+        if not isinstance(arrays, Mapping):
+            raise StoreError("arrays", "must be a mapping of names to arrays", type(arrays).__name__, source=src)
         normalized = _normalize_arrays(arrays, spec, src)
         spec.validate(normalized, source=src)
         meta_json = canonical_json({} if meta is None else meta, "meta", source=src)
-        n_states = spec.n_states(normalized)
-        n_segments = spec.n_segments(normalized)
         rows = [(name, *encode_array(arr)) for name, arr in sorted(normalized.items())]
-        with self._write() as conn:
-            cur = conn.execute(
-                "INSERT INTO behaviors (kind, planner, origin, created_at, n_states, n_segments, meta)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?)",
-                (kind, planner, origin, _utc_now(), n_states, n_segments, meta_json),
-            )
-            behavior_id = int(cur.lastrowid)
-            conn.executemany(
-                "INSERT INTO behavior_arrays (behavior_id, name, dtype, shape, data, crc32) VALUES (?, ?, ?, ?, ?, ?)",
-                [(behavior_id, *row) for row in rows],
-            )
-        return behavior_id
+        return kind, planner, origin, spec.n_states(normalized), spec.n_segments(normalized), meta_json, rows
 
     def behaviors(
         self, kind: str | None = None, *, origin: str | None = None, names: Sequence[str] | None = None
