@@ -21,14 +21,20 @@
 * **Motion capture**: body pose with optional Gaussian noise, body twist from the difference of
   the last two measured poses (as a Vicon pipeline gives it), joint angles and rates with optional
   noise; the noise-free state is in ``state().truth``.
-* **Perturbations**: optional foot slips (each foot's friction drops for a while, at random times).
+* **Perturbations** (all off by default; :func:`walking_disturbances` is the fixed set every walking
+  experiment uses): random foot slips (a foot's friction drops for a while, at random times),
+  low-friction patches (discs on the terrain, drawn from the seed, where a foot's friction is
+  lower) and foot-placement noise (each swing lands off the commanded foothold by a random
+  horizontal offset, kept through the following stance).
 * **Falls**: latched when the body box touches the terrain (a contact point at most
   ``fall_contact_distance_m`` = 0 away) or when roll or pitch leave ``+-fall_tilt_rad`` (45 deg),
   both checked after every physics step (and the tilt at reset).
 
-All randomness comes from one ``numpy`` Generator seeded from ``config.seed`` (or
-``reset(seed=...)``); every reset rebuilds the robot body, so the same seed and commands give the
-same states. Each backend owns a private PyBullet client. PyBullet is imported only through
+All randomness comes from ``numpy`` Generators seeded from ``config.seed`` (or
+``reset(seed=...)``): one stream for the slips and the measurement noise, one for the placement
+offsets, one for the patches (independent, so switching one on does not change the others'
+draws); every reset rebuilds the robot body, so the same seed and commands give the same states.
+Each backend owns a private PyBullet client. PyBullet is imported only through
 :mod:`stack._pybullet`.
 """
 
@@ -42,7 +48,8 @@ import time
 import weakref
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -78,6 +85,8 @@ from stack.terrain.heightmap import Heightmap
 __all__ = [
     "PyBulletBackendConfig",
     "PyBulletQuadrupedBackend",
+    "EXPERIMENT_DISTURBANCES",
+    "walking_disturbances",
     "standing_start",
     "resting_foot_heights",
 ]
@@ -140,7 +149,31 @@ class PyBulletBackendConfig:
         slip_rate_per_s: foot-slip events per foot per second [0.2]; a slip starts at a command tick
             with probability ``rate * command_period_s``.
         slip_duration_s: how long the foot's friction stays reduced; 0.1 s.
-        slip_friction: the foot's friction coefficient during a slip; 0.1.
+        slip_friction: the foot's friction coefficient during a slip (at most: inside a patch the
+            lower of the two); 0.1.
+        low_friction_patch_fraction: expected fraction of the patch region covered by low-friction
+            discs [0.1]; 0 = no random patches. Must be < 1. The discs (all of radius
+            ``low_friction_patch_radius_m``) are drawn from the seed (their own stream) when the
+            backend is built and at every ``reset(seed=...)``: ``round(lam * A)`` centres uniform
+            over the region grown by one radius (area ``A``), ``lam = -ln(1 - fraction) / (pi r^2)``,
+            so every point of the region is covered with probability ``fraction`` (a Boolean model;
+            discs may overlap). ``reset()`` without a seed keeps them.
+        low_friction_patch_radius_m: radius of the random discs; 0.03 m (a rock flank, a smooth spot
+            of paint: about three foot diameters).
+        low_friction_patch_friction: a foot's friction coefficient while its centre's x-y lies in a
+            disc; 0.25.
+        low_friction_patch_bounds_m: ``(x_min, y_min, x_max, y_max)`` region of the random discs;
+            ``None`` = the terrain's bounds (the plane: +-1 m around the origin).
+        low_friction_patches_xyr: extra discs ``((x, y, radius), ...)`` [m] placed by hand (tests,
+            hand-made experiments), added to the random ones; ().
+        foot_placement_noise_std_m: per-axis std of a horizontal world offset drawn at each lift-off
+            [0.005]; 0 = off. The offset moves the leg's commanded foot position (closed-form FK of
+            the commanded leg angles, plus the offset turned into the body frame with the true body
+            rotation, closed-form IK back) from the lift-off through the touch-down and the
+            following stance, until the next lift-off draws a new one. See ``docs/dog_backend.md``.
+        foot_placement_liftoff_ticks: a lift-off is a foot out of contact for this many consecutive
+            command ticks after having touched; 3 (30 ms: one- and two-tick contact gaps of a
+            stance foot rocking on a rock flank are not lift-offs; a swing lasts > 0.1 s).
         position_noise_std_m: Gaussian noise on each body position coordinate [0.001: Vicon's
             "millimeter accuracy", thesis §1.2.2].
         orientation_noise_std_rad: Gaussian rotation-vector noise on the body orientation [0.005].
@@ -175,6 +208,13 @@ class PyBulletBackendConfig:
     slip_rate_per_s: float = 0.0
     slip_duration_s: float = 0.1
     slip_friction: float = 0.1
+    low_friction_patch_fraction: float = 0.0
+    low_friction_patch_radius_m: float = 0.03
+    low_friction_patch_friction: float = 0.25
+    low_friction_patch_bounds_m: tuple[float, float, float, float] | None = None
+    low_friction_patches_xyr: tuple[tuple[float, float, float], ...] = ()
+    foot_placement_noise_std_m: float = 0.0
+    foot_placement_liftoff_ticks: int = 3
     position_noise_std_m: float = 0.0
     orientation_noise_std_rad: float = 0.0
     joint_angle_noise_std_rad: float = 0.0
@@ -187,8 +227,11 @@ class PyBulletBackendConfig:
 
         flags = ("gui", "gui_realtime", "stop_on_fall", "add_reflected_inertia", "fixed_base",
                  "leg_terrain_collision", "twist_from_pose_differences")
+        self._check_patch_fields(bad)
         for f in fields(self):
             value = getattr(self, f.name)
+            if f.name in ("low_friction_patch_bounds_m", "low_friction_patches_xyr"):
+                continue  # checked above
             if f.name in flags:
                 if not isinstance(value, bool):
                     raise bad(f.name, "must be True or False")
@@ -198,7 +241,7 @@ class PyBulletBackendConfig:
             elif f.name == "terrain_kind":
                 if value not in ("heightfield", "mesh"):
                     raise bad(f.name, "must be 'heightfield' or 'mesh'")
-            elif f.name in ("physics_steps_per_pd_tick", "solver_iterations"):
+            elif f.name in ("physics_steps_per_pd_tick", "solver_iterations", "foot_placement_liftoff_ticks"):
                 if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                     raise bad(f.name, "must be an integer >= 1")
             elif f.name in ("terrain_resolution_m", "contact_processing_threshold_m"):
@@ -213,16 +256,41 @@ class PyBulletBackendConfig:
             elif isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
                 raise bad(f.name, "must be a finite number")
             elif f.name in ("command_period_s", "pd_period_s", "slip_duration_s",
-                            "contact_breaking_threshold_m"):
+                            "contact_breaking_threshold_m", "low_friction_patch_radius_m"):
                 if value <= 0:
                     raise bad(f.name, "must be positive")
             elif value < 0:
                 raise bad(f.name, "must be >= 0")
         if not 0.0 < self.fall_tilt_rad <= math.pi:
             raise bad("fall_tilt_rad", "must be in (0, pi]")
+        if self.low_friction_patch_fraction >= 1.0:
+            raise bad("low_friction_patch_fraction", "must be in [0, 1)")
         ratio = self.command_period_s / self.pd_period_s
         if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * ratio:
             raise bad("command_period_s", "must be an integer multiple of pd_period_s")
+
+    def _check_patch_fields(self, bad: Any) -> None:
+        """Validate and normalise (to tuples of floats) the two tuple-valued patch fields."""
+        def finite(v: Any) -> bool:
+            return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+        bounds = self.low_friction_patch_bounds_m
+        if bounds is not None:
+            if (not isinstance(bounds, (tuple, list)) or len(bounds) != 4 or not all(finite(v) for v in bounds)
+                    or not (bounds[0] < bounds[2] and bounds[1] < bounds[3])):
+                raise bad("low_friction_patch_bounds_m", "must be None or (x_min, y_min, x_max, y_max) [m] with min < max")
+            object.__setattr__(self, "low_friction_patch_bounds_m", tuple(float(v) for v in bounds))
+        discs = self.low_friction_patches_xyr
+        if not isinstance(discs, (tuple, list)):
+            raise bad("low_friction_patches_xyr", "must be a sequence of (x, y, radius) [m]")
+        out = []
+        for k, disc in enumerate(discs):
+            if (not isinstance(disc, (tuple, list)) or len(disc) != 3 or not all(finite(v) for v in disc)
+                    or disc[2] <= 0):
+                raise InvalidInputError(f"config.low_friction_patches_xyr[{k}]",
+                                        "must be (x, y, radius) [m], finite, radius > 0", disc)
+            out.append(tuple(float(v) for v in disc))
+        object.__setattr__(self, "low_friction_patches_xyr", tuple(out))
 
     @property
     def pd_ticks_per_command(self) -> int:
@@ -232,6 +300,39 @@ class PyBulletBackendConfig:
     @property
     def physics_time_step_s(self) -> float:
         return self.pd_period_s / self.physics_steps_per_pd_tick
+
+
+# --------------------------------------------------------------------------- experiment preset
+#: The disturbances of every walking experiment (issue 6 §5; ``docs/dog_backend.md``): the
+#: :class:`PyBulletBackendConfig` fields :func:`walking_disturbances` sets, everything else at the
+#: defaults. Slips: 0.2 per foot per second, friction 0.1 for 0.1 s; low-friction patches: 10 % of
+#: the terrain in 3 cm discs of friction 0.25; foot placement: 5 mm per axis per swing; motion
+#: capture: 1 mm and 0.005 rad (Vicon, thesis §1.2.2). Joint encoders stay exact.
+EXPERIMENT_DISTURBANCES: Mapping[str, Any] = MappingProxyType({
+    "slip_rate_per_s": 0.2,
+    "slip_duration_s": 0.1,
+    "slip_friction": 0.1,
+    "low_friction_patch_fraction": 0.1,
+    "low_friction_patch_radius_m": 0.03,
+    "low_friction_patch_friction": 0.25,
+    "foot_placement_noise_std_m": 0.005,
+    "position_noise_std_m": 0.001,
+    "orientation_noise_std_rad": 0.005,
+})
+
+
+def walking_disturbances(seed: int | None = 0, **overrides: Any) -> PyBulletBackendConfig:
+    """The backend settings of the walking experiments: :data:`EXPERIMENT_DISTURBANCES` drawn
+    from ``seed``; ``overrides`` replace any :class:`PyBulletBackendConfig` field (tuning, tests).
+
+    Raises:
+        InvalidInputError: an override names no config field, or a value is invalid.
+    """
+    names = {f.name for f in fields(PyBulletBackendConfig)}
+    for name in overrides:
+        if name not in names:
+            raise InvalidInputError(f"overrides.{name}", "is not a PyBulletBackendConfig field")
+    return PyBulletBackendConfig(**{**EXPERIMENT_DISTURBANCES, **overrides, "seed": seed})
 
 
 # --------------------------------------------------------------------------- standing start
@@ -313,6 +414,11 @@ def standing_start(
 
 
 # --------------------------------------------------------------------------- helpers
+#: A placement-offset IK solution moving any joint of the commanded leg more than this is on
+#: another IK branch than the command (a 1 cm offset moves the joints by < 0.15 rad): not applied.
+_PLACEMENT_MAX_JOINT_CHANGE_RAD = 0.5
+
+
 def _disconnect(client_id: int, tmp_dir: Any) -> None:
     try:
         if p.isConnected(physicsClientId=client_id):
@@ -394,7 +500,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         self._sin_limit = math.sin(min(limit, 0.5 * math.pi))
         self._limits = params.torque_limits()
         self._limits_list = self._limits.tolist()
-        self._rng = np.random.default_rng(np.random.SeedSequence(cfg.seed))
+        self._seed_streams(cfg.seed)
         self._tmp_dir = None
         self._urdf_path = URDF_PATH
         if params != PARAMETERS and urdf_xml(params) != urdf_xml(PARAMETERS):
@@ -415,6 +521,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
             self._terrain_id, self.terrain_heightmap = self._build_terrain()
             self._terrain_top_m = 0.0 if self.terrain_heightmap is None else self.terrain_heightmap.max_height_m
             self._body_half_extents = tuple(0.5 * float(v) for v in params.body_size_m)
+            self._draw_patches()
             self.reset()
         except BaseException:
             self.close()
@@ -504,7 +611,8 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, int):
                 raise InvalidInputError("seed", "must be an integer or None", seed)
-            self._rng = np.random.default_rng(np.random.SeedSequence(seed))
+            self._seed_streams(seed)
+            self._draw_patches()
         if body is None or joint_angles_rad is None:
             start_body, start_q = standing_start(self.terrain_heightmap, params=self.params)
             body = start_body if body is None else body
@@ -521,6 +629,16 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         self._last_torques = np.zeros(NUM_JOINTS)
         self._slip_until_s = np.full(4, -math.inf)
         self._slipping = np.zeros(4, dtype=bool)
+        self._foot_mu = [self.config.foot_friction] * 4  # what _load_robot set
+        self._in_patch = [False] * 4
+        self._touched = [False] * 4
+        self._air_ticks = [0] * 4
+        self._placement_offsets = np.zeros((4, 2))
+        self._liftoffs = [0] * 4
+        self._placement_skipped = 0
+        self._applied_q = as_joint_angles(q, "joint_angles_rad").copy()
+        if self._patch_grid is not None:
+            self._update_patch_friction(forward_kinematics=True)
         self._prev_measured: tuple[float, np.ndarray, np.ndarray] | None = None
         self._wall_start = time.perf_counter()
         if tilt_exceeded(body.rotation, self.config.fall_tilt_rad):  # e.g. placed upside down
@@ -551,6 +669,10 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         kd = self._kd_default if command.kd_nm_s_per_rad is None else command.kd_nm_s_per_rad
         tau_ff = zero if command.feedforward_torques_nm is None else command.feedforward_torques_nm
         self._update_slips()
+        if cfg.foot_placement_noise_std_m > 0.0:
+            q_des = self._placed_command(q_des)
+        self._applied_q = q_des
+        patches = self._patch_grid is not None
         c, robot, joints, terrain = self._client, self._robot, self._joints, self._terrain_id
         # one row per joint: (q_des, qd_des, kp, kd, tau_ff, tau_max); plain floats are faster
         # than numpy for 12 joints in this loop
@@ -562,6 +684,8 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         clear_z = self._terrain_top_m + contact_distance + 1e-3
         forces = self._last_torques.tolist()
         for _ in range(self._ticks):
+            if patches:
+                self._update_patch_friction()
             forces = []
             for (qj, dqj, _, _), (qdes, vdes, kpj, kdj, ffj, lim) in zip(p.getJointStates(robot, joints, physicsClientId=c), rows):
                 t = kpj * (qdes - qj) + kdj * (vdes - dqj) + ffj
@@ -620,6 +744,46 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         """``(4,)`` bool: which feet currently have the reduced slip friction."""
         return self._slipping.copy()
 
+    @property
+    def low_friction_patches(self) -> np.ndarray:
+        """``(P, 3)`` the low-friction discs ``[x, y, radius]`` [m] (random ones first, then
+        ``config.low_friction_patches_xyr``); ``(0, 3)`` when there are none."""
+        return self._patches.copy()
+
+    @property
+    def in_low_friction_patch(self) -> np.ndarray:
+        """``(4,)`` bool: which foot centres lie in a patch (as of the last PD tick)."""
+        return np.array(self._in_patch)
+
+    @property
+    def foot_frictions(self) -> np.ndarray:
+        """``(4,)`` each foot's friction coefficient now (what ``changeDynamics`` last set)."""
+        return np.array(self._foot_mu)
+
+    @property
+    def foot_placement_offsets_m(self) -> np.ndarray:
+        """``(4, 2)`` the world x-y placement offset each leg's command carries now [m] (zero
+        before its first lift-off)."""
+        return self._placement_offsets.copy()
+
+    @property
+    def foot_liftoffs(self) -> np.ndarray:
+        """``(4,)`` int: lift-offs detected per leg since the reset (one offset drawn at each;
+        detected only while ``foot_placement_noise_std_m > 0``)."""
+        return np.array(self._liftoffs)
+
+    @property
+    def foot_placements_skipped(self) -> int:
+        """Leg commands left without their offset since the reset (the offset target was
+        unreachable, or its IK solution is on another branch than the command)."""
+        return self._placement_skipped
+
+    @property
+    def applied_joint_angles_rad(self) -> np.ndarray:
+        """``(12,)`` the desired angles the PD tracked in the last step: the command plus the
+        placement offsets (the command itself when placement noise is off)."""
+        return np.array(self._applied_q, dtype=np.float64)
+
     def push(self, force_in_world_n: Any, *, duration_s: float = 0.1, command: JointCommand | None = None) -> QuadrupedState:
         """Push the body at its origin with a constant world force [N] for ``duration_s`` (whole
         command periods) while holding ``command`` (default: the current joint angles); for
@@ -671,10 +835,122 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
                 self._slip_until_s[i] = t + cfg.slip_duration_s
             slipping = t < self._slip_until_s[i] - 1e-12
             if slipping != self._slipping[i]:
-                p.changeDynamics(self._robot, self._feet[i],
-                                 lateralFriction=cfg.slip_friction if slipping else cfg.foot_friction,
-                                 physicsClientId=self._client)
                 self._slipping[i] = slipping
+                self._apply_friction(i)
+
+    def _apply_friction(self, i: int) -> None:
+        """Give foot ``i`` its coefficient now: the patch's inside a patch, else ``foot_friction``;
+        during a slip at most ``slip_friction``. ``changeDynamics`` only when it changes."""
+        cfg = self.config
+        mu = cfg.low_friction_patch_friction if self._in_patch[i] else cfg.foot_friction
+        if self._slipping[i]:
+            mu = min(mu, cfg.slip_friction)
+        if mu != self._foot_mu[i]:
+            p.changeDynamics(self._robot, self._feet[i], lateralFriction=mu, physicsClientId=self._client)
+            self._foot_mu[i] = mu
+
+    # ------------------------------------------------------------------ disturbances
+    def _seed_streams(self, seed: int | None) -> None:
+        """The three independent streams of ``seed``: slips + measurement noise (the original
+        ``default_rng(SeedSequence(seed))``), placement offsets, patches (re-created per draw)."""
+        ss = np.random.SeedSequence(seed)
+        self._rng = np.random.default_rng(ss)
+        self._placement_rng = np.random.default_rng(np.random.SeedSequence(ss.entropy, spawn_key=(2,)))
+        self._patch_seed = np.random.SeedSequence(ss.entropy, spawn_key=(1,))
+
+    def _draw_patches(self) -> None:
+        """Place the low-friction discs (see :class:`PyBulletBackendConfig`) and index them in a
+        uniform grid (cell = the median radius, within 1-50 cm; each cell lists the discs whose
+        bounding box meets it), so a foot tests only a few discs."""
+        cfg = self.config
+        discs = [np.array(cfg.low_friction_patches_xyr, dtype=np.float64).reshape(-1, 3)]
+        if cfg.low_friction_patch_fraction > 0.0:
+            if cfg.low_friction_patch_bounds_m is not None:
+                x0, y0, x1, y1 = cfg.low_friction_patch_bounds_m
+            elif self.terrain_heightmap is not None:
+                x0, y0, x1, y1 = self.terrain_heightmap.bounds_in_world
+            else:
+                x0, y0, x1, y1 = -1.0, -1.0, 1.0, 1.0
+            r = cfg.low_friction_patch_radius_m
+            density = -math.log1p(-cfg.low_friction_patch_fraction) / (math.pi * r * r)
+            n = int(round(density * (x1 - x0 + 2.0 * r) * (y1 - y0 + 2.0 * r)))
+            rng = np.random.default_rng(self._patch_seed)
+            xy = rng.uniform((x0 - r, y0 - r), (x1 + r, y1 + r), size=(n, 2))
+            discs.insert(0, np.column_stack([xy, np.full(n, r)]))
+        patches = np.concatenate(discs, axis=0)
+        patches.setflags(write=False)
+        self._patches = patches
+        self._patch_grid: dict[tuple[int, int], tuple[tuple[float, float, float], ...]] | None = None
+        if patches.shape[0] == 0:
+            return
+        cell = min(max(float(np.median(patches[:, 2])), 0.01), 0.5)
+        grid: dict[tuple[int, int], list[tuple[float, float, float]]] = {}
+        for x, y, r in patches.tolist():
+            for ix in range(math.floor((x - r) / cell), math.floor((x + r) / cell) + 1):
+                for iy in range(math.floor((y - r) / cell), math.floor((y + r) / cell) + 1):
+                    grid.setdefault((ix, iy), []).append((x, y, r * r))
+        self._patch_cell = cell
+        self._patch_grid = {k: tuple(v) for k, v in grid.items()}
+
+    def _inside_patch(self, x: float, y: float) -> bool:
+        cell = self._patch_cell
+        for cx, cy, r2 in self._patch_grid.get((math.floor(x / cell), math.floor(y / cell)), ()):
+            dx, dy = x - cx, y - cy
+            if dx * dx + dy * dy <= r2:
+                return True
+        return False
+
+    def _update_patch_friction(self, forward_kinematics: bool = False) -> None:
+        """Which foot centres (x-y) lie in a patch now; change the frictions that changed."""
+        links = p.getLinkStates(self._robot, self._feet, computeForwardKinematics=int(forward_kinematics),
+                                physicsClientId=self._client)
+        for i, link in enumerate(links):
+            x, y, _ = link[4]
+            inside = self._inside_patch(x, y)
+            if inside != self._in_patch[i]:
+                self._in_patch[i] = inside
+                self._apply_friction(i)
+
+    def _placed_command(self, q_des: np.ndarray) -> np.ndarray:
+        """Foot-placement noise: detect lift-offs from the contacts at the start of the step
+        (draw a new offset there), then move each leg's commanded foot position by its offset."""
+        cfg = self.config
+        truth = self._state.truth if self._state.truth is not None else self._state
+        contacts = truth.foot_contacts
+        for i in range(4):
+            if contacts[i]:
+                self._touched[i] = True
+                self._air_ticks[i] = 0
+            else:
+                self._air_ticks[i] += 1
+                if self._touched[i] and self._air_ticks[i] >= cfg.foot_placement_liftoff_ticks:
+                    self._touched[i] = False
+                    self._placement_offsets[i] = self._placement_rng.normal(0.0, cfg.foot_placement_noise_std_m, 2)
+                    self._liftoffs[i] += 1
+        if not self._placement_offsets.any():
+            return q_des
+        from stack.dog.kinematics import UnreachableError, foot_positions_in_body, solve_leg_ik
+
+        q = np.array(q_des, dtype=np.float64)
+        # the world offsets (dx, dy, 0) in the body frame: R^T d, one row per leg
+        targets = foot_positions_in_body(q, self.params) + self._placement_offsets @ truth.body_rotation[:2, :]
+        for i in range(4):
+            if not self._placement_offsets[i].any():
+                continue
+            leg_q = q[3 * i:3 * i + 3]
+            target = targets[i]
+            try:
+                placed = solve_leg_ik(i, target, self.params)
+            except UnreachableError:
+                self._placement_skipped += 1
+                continue
+            a, b, c = placed.tolist()
+            x, y, z = leg_q.tolist()
+            if max(abs(a - x), abs(b - y), abs(c - z)) > _PLACEMENT_MAX_JOINT_CHANGE_RAD:  # another IK branch
+                self._placement_skipped += 1
+                continue
+            q[3 * i:3 * i + 3] = placed
+        return q
 
     def _measure(self) -> QuadrupedState:
         """The state now: ground truth from PyBullet, then the measured copy (noise, twist from
