@@ -20,45 +20,28 @@ from typing import Any
 
 import numpy as np
 
+from stack.cli._args import number, seed
 from stack.errors import InvalidInputError
 
 __all__ = ["register", "run_stand", "resolve_dog_terrain"]
+
+#: Exit code when no footstep plan exists from the start (issue 6 §6).
+EXIT_NO_PLAN = 3
 
 #: Longest stand the CLI accepts [s].
 MAX_SECONDS = 3600.0
 
 
-def _positive_seconds(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seconds must be a number, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0 or value > MAX_SECONDS:
-        raise argparse.ArgumentTypeError(f"--seconds must be in (0, {MAX_SECONDS:g}], got {text!r}")
-    return value
+_positive_seconds = number("--seconds", low=0.0, low_open=True, high=MAX_SECONDS)
+_seed = seed
 
 
 def _finite(name: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"{name} must be finite, got {text!r}")
-        return value
-
-    return parse
+    return number(name)
 
 
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed must be an integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"--seed must be >= 0, got {text!r}")
-    return value
+def _positive(name: str):
+    return number(name, low=0.0, low_open=True)
 
 
 def resolve_dog_terrain(text: str):
@@ -186,6 +169,53 @@ def _cmd_stand(args: argparse.Namespace) -> int:
     return 1 if report["fell"] else 0
 
 
+
+def _cmd_cross(args: argparse.Namespace) -> int:
+    from stack.cli.terrain import resolve_terrain
+
+    heightmap, spec = resolve_terrain(args.terrain)
+    label = spec.name if spec is not None else (heightmap.name or args.terrain)
+    x, y, yaw_deg = args.start
+    from stack.walk.crossing import CrossingConfig
+    from stack.walk.run import run_crossing
+
+    config = CrossingConfig(goal_radius_m=args.goal_radius)
+    source = None  # sequential execution with replanning (the step library plugs in a StepSource)
+    from stack.walk.run import default_backend_config
+
+    summary, trace = run_crossing(heightmap, start=(x, y, math.radians(yaw_deg)), goal_xy=tuple(args.goal),
+                                  seed=args.seed, config=config, source=source, gui=args.gui, terrain_name=label,
+                                  record=args.trace is not None,
+                                  backend_config=default_backend_config(args.seed, disturbances=not args.no_disturbances))
+    if source is not None and hasattr(source, "close"):
+        source.close()
+    summary = {"terrain": label, "mode": args.mode, "seed": args.seed, **summary}
+    if args.trace is not None and trace is not None:
+        from stack.walk.trace import save_crossing_trace
+
+        save_crossing_trace(trace, args.trace)
+    if args.json:
+        sys.stdout.write(json.dumps(summary) + "\n")
+    else:
+        state = "reached the goal" if summary["reached"] else f"did not reach the goal ({summary['status']})"
+        print(f"{label}: {state} in {summary['sim_time_s']:.1f} s ({summary['speed_cm_s']:.1f} cm/s), "
+              f"{summary['steps']} steps, {summary['planner_invocations']} planner invocations "
+              f"({summary['planning_time_s']:.2f} s planning), falls {summary['falls']}")
+    if summary["status"] == "no_plan":
+        return EXIT_NO_PLAN
+    return 0 if summary["reached"] else 1
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from stack.walk.figures import save_crossing_figure
+    from stack.walk.trace import load_crossing_trace
+
+    trace = load_crossing_trace(args.trace)
+    path = save_crossing_figure(trace, args.out)
+    print(f"wrote {path}")
+    return 0
+
+
 def register(domains: argparse._SubParsersAction) -> None:
     dog = domains.add_parser("dog", help="the LittleDog-like quadruped in simulation (thesis §1.2.2)")
     commands = dog.add_subparsers(dest="command", metavar="COMMAND", parser_class=type(dog))
@@ -202,3 +232,26 @@ def register(domains: argparse._SubParsersAction) -> None:
     p.add_argument("--y", type=_finite("--y"), default=None, help="body y in the world [m] (default: terrain centre)")
     p.add_argument("--yaw-deg", type=_finite("--yaw-deg"), default=0.0, help="heading [deg] (default 0: along +x)")
     p.set_defaults(handler=_cmd_stand)
+
+    p = commands.add_parser("cross", help="walk across a terrain to a goal (footstep planner, appendix A controllers)")
+    p.add_argument("terrain", metavar="TERRAIN", help="a registered terrain name, a stack-terrain/1 spec (.json) or a heightmap (.npz)")
+    p.add_argument("--start", nargs=3, type=_finite("--start"), required=True, metavar=("X", "Y", "YAW"),
+                   help="start body position [m] and heading [deg]")
+    p.add_argument("--goal", nargs=2, type=_finite("--goal"), required=True, metavar=("X", "Y"), help="goal [m]")
+    p.add_argument("--goal-radius", type=_positive("--goal-radius"), default=0.05,
+                   help="the goal is reached when the body centre is within this in x-y [m] (default 0.05)")
+    p.add_argument("--mode", choices=("sequential",), default="sequential",
+                   help="sequential execution with replanning (thesis §3.4.1)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the slips, patches and noise (default 0)")
+    p.add_argument("--no-disturbances", action="store_true",
+                   help="switch off the slips, low-friction patches, placement and motion-capture noise "
+                        "(on by default: docs/walking.md)")
+    p.add_argument("--trace", default=None, help="write the crossing trace (stack-dog-trace/1 .npz)")
+    p.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
+    p.add_argument("--json", action="store_true", help="print one JSON object (reached, sim_time_s, planner_invocations, ...)")
+    p.set_defaults(handler=_cmd_cross)
+
+    p = commands.add_parser("show", help="draw a crossing trace (thesis fig. 1.6 view)")
+    p.add_argument("trace", metavar="TRACE", help="a stack-dog-trace/1 .npz")
+    p.add_argument("--out", required=True, help="PNG to write")
+    p.set_defaults(handler=_cmd_show)

@@ -79,7 +79,7 @@ from stack.dog.model import (
     rotation_from_rpy,
     urdf_xml,
 )
-from stack.errors import InvalidInputError, PlantError
+from stack.errors import InvalidInputError, NoSolutionError, PlantError
 from stack.terrain.heightmap import Heightmap
 
 __all__ = [
@@ -367,6 +367,7 @@ def standing_start(
     xy_in_world: Any = None,
     yaw_rad: float = 0.0,
     clearance_m: float = 0.002,
+    half_width_m: float | None = None,
     params: DogParameters = PARAMETERS,
 ) -> tuple[BodyPose, np.ndarray]:
     """Where the robot starts a stand: ``(body pose to spawn at, joint angles to hold)``.
@@ -378,7 +379,8 @@ def standing_start(
     height and the joint angles come from appendix A.1 (:func:`stack.dog.kinematics.joint_angles_for_feet`),
     so on uneven ground all four feet touch. On flat ground this is exactly the standing pose
     (body origin 0.14565 m up). The returned pose is raised by ``clearance_m`` so the robot drops
-    onto its feet.
+    onto its feet. ``half_width_m`` moves the feet sideways to ``±half_width_m`` in the body frame
+    (the walking start uses the footstep planner's wider nominal footprint).
 
     Raises:
         InvalidInputError: the feet fall outside the terrain.
@@ -388,6 +390,11 @@ def standing_start(
 
     q_stand = params.standing_joint_angles()
     feet_in_body = foot_positions_in_body(q_stand, params)
+    if half_width_m is not None:
+        if not (math.isfinite(half_width_m) and 0.03 < half_width_m < 0.2):
+            raise InvalidInputError("half_width_m", "must be in (0.03, 0.2) [m]", half_width_m)
+        feet_in_body = feet_in_body.copy()
+        feet_in_body[:, 1] = np.sign(feet_in_body[:, 1]) * half_width_m
     if xy_in_world is None:
         if terrain is None:
             xy = np.zeros(2)
@@ -405,7 +412,7 @@ def standing_start(
     foot_z = resting_foot_heights(terrain, feet_xy, params.foot_radius_m)
     body_z = float(foot_z.mean() - feet_in_body[:, 2].mean())
     body = BodyPose.from_rotation([xy[0], xy[1], body_z], R)
-    if np.ptp(foot_z) < 1e-12:
+    if np.ptp(foot_z) < 1e-12 and half_width_m is None:
         q = q_stand.copy()
     else:
         q = joint_angles_for_feet(body, np.column_stack([feet_xy, foot_z]), params)
@@ -417,6 +424,11 @@ def standing_start(
 #: A placement-offset IK solution moving any joint of the commanded leg more than this is on
 #: another IK branch than the command (a 1 cm offset moves the joints by < 0.15 rad): not applied.
 _PLACEMENT_MAX_JOINT_CHANGE_RAD = 0.5
+
+
+def _centre(heightmap: Heightmap) -> tuple[float, float]:
+    x0, y0, x1, y1 = heightmap.bounds_in_world
+    return 0.5 * (x0 + x1), 0.5 * (y0 + y1)
 
 
 def _disconnect(client_id: int, tmp_dir: Any) -> None:
@@ -614,7 +626,14 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
             self._seed_streams(seed)
             self._draw_patches()
         if body is None or joint_angles_rad is None:
-            start_body, start_q = standing_start(self.terrain_heightmap, params=self.params)
+            try:
+                start_body, start_q = standing_start(self.terrain_heightmap, params=self.params)
+            except NoSolutionError:
+                # the terrain's centre is too uneven to stand on (e.g. a wall): at rest above its
+                # highest point in the standing pose; callers that walk place the robot themselves
+                start_q = self.params.standing_joint_angles()
+                start_body = BodyPose.from_rpy([0.0, 0.0, 0.0], 0.0, 0.0, 0.0) if self.terrain_heightmap is None else \
+                    BodyPose.from_rpy([*_centre(self.terrain_heightmap), self._terrain_top_m + 0.16], 0.0, 0.0, 0.0)
             body = start_body if body is None else body
             joint_angles_rad = start_q if joint_angles_rad is None else joint_angles_rad
         q = as_joint_angles(joint_angles_rad, "joint_angles_rad")

@@ -1,0 +1,279 @@
+"""Body controllers of the LittleDog step execution: integrators on the feet that keep the body on
+its desired pose even when stance feet slip (thesis §3.4.1, appendices B and C).
+
+Every foot ``f`` has a 3-D integrator ``I_f`` in the body frame. The step execution computes the
+body-relative foot targets ``x_f`` from the desired body pose and adds the integrators before the
+inverse kinematics (``x'_f = x_f + I_f``, :meth:`BodyController.apply`). The update compares where
+the feet are with where they would be, in body coordinates, if the body had its desired pose:
+
+* **Body controller I** (appendix B, :class:`BodyControllerI`): ``x_f = FK_f(measured joints)``,
+  ``X_f = POSE(x_f)`` with the measured body pose, ``x_d_f = POSE_d^-1(X_f)`` and
+  ``I_f += k (x_d_f - x_f)``. With ``k < 1`` and an orientation error the corrected feet are a
+  blend of two rigidly related point sets, which changes the distances between the feet: internal
+  forces and slipping (fig. C.1).
+* **Body controller II** (appendix C, :class:`BodyControllerII`): the gain interpolates the pose
+  instead, ``POSE_d' = k POSE_d + (1 - k) POSE`` (position lerp, rotation slerp), and the full
+  correction towards that pose is applied: ``x_d = POSE_d'^-1(X_f)``, ``I_f += x_d - x_f``. Every
+  update is the body-relative picture of some rigid body pose, so no internal forces.
+
+In both, only stance feet are updated; a flight foot's integrator decays to zero (time constant
+``flight_decay_time_s``) so that it steps into its intended location (appendix B).
+
+Gains are per control tick at the nominal 100 Hz (``COMMAND_PERIOD_S``); a different ``dt_s``
+scales them proportionally (clipped at 1). Plain numpy; see ``docs/walk_controllers.md``.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from stack.dog.kinematics import foot_positions_in_body
+from stack.dog.model import COMMAND_RATE_HZ, NUM_JOINTS, PARAMETERS, BodyPose, DogParameters, as_joint_angles
+from stack.errors import InvalidInputError
+
+__all__ = [
+    "NOMINAL_TICK_S",
+    "BODY_CONTROLLER_KINDS",
+    "BodyControllerConfig",
+    "BodyController",
+    "NullBodyController",
+    "BodyControllerI",
+    "BodyControllerII",
+    "make_body_controller",
+    "slerp_quaternion_xyzw",
+    "interpolate_poses",
+    "check_pose",
+    "check_dt",
+    "check_stance_mask",
+    "tick_gain",
+]
+
+NOMINAL_TICK_S = 1.0 / COMMAND_RATE_HZ  # [s] the 100 Hz control tick the gains are given for
+BODY_CONTROLLER_KINDS: tuple[str, ...] = ("none", "I", "II")
+
+
+# --------------------------------------------------------------------------- helpers
+def check_pose(value: Any, name: str) -> BodyPose:
+    if not isinstance(value, BodyPose):
+        raise InvalidInputError(name, "must be a BodyPose", type(value).__name__)
+    return value
+
+
+def check_dt(dt_s: Any) -> float:
+    if isinstance(dt_s, bool) or not isinstance(dt_s, (int, float, np.floating)) or not math.isfinite(dt_s) or dt_s <= 0:
+        raise InvalidInputError("dt_s", "must be a positive finite number [s]", dt_s)
+    return float(dt_s)
+
+
+def check_stance_mask(value: Any, name: str = "stance_mask") -> np.ndarray:
+    s = np.asarray(value)
+    if s.shape != (4,) or s.dtype.kind not in "bi":
+        raise InvalidInputError(name, "must be 4 booleans (FL, FR, HL, HR)", s.tolist() if s.size <= 8 else s.shape)
+    return s.astype(bool)
+
+
+def check_points(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape != shape or not np.all(np.isfinite(a)):
+        raise InvalidInputError(name, f"must be finite with shape {shape} [m]", a.shape)
+    return a
+
+
+def tick_gain(gain: float, dt_s: float) -> float:
+    """A per-100-Hz-tick gain for an update of ``dt_s`` seconds: ``min(1, gain dt / 10 ms)``."""
+    return min(1.0, gain * dt_s / NOMINAL_TICK_S)
+
+
+def _check_number(value: Any, name: str, *, low: float, high: float = math.inf, low_open: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise InvalidInputError(name, "must be a finite number", value)
+    if value < low or (low_open and value == low) or value > high:
+        bound = f"{'>' if low_open else '>='} {low}" + ("" if high == math.inf else f" and <= {high}")
+        raise InvalidInputError(name, f"must be {bound}", value)
+
+
+def slerp_quaternion_xyzw(q0: Any, q1: Any, weight: float) -> np.ndarray:
+    """Spherical interpolation of unit quaternions (x, y, z, w) along the shorter arc:
+    ``weight = 0`` gives ``q0``, ``1`` gives ``q1`` (up to sign)."""
+    a = np.asarray(q0, dtype=np.float64)
+    b = np.asarray(q1, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    dot = float(a @ b)
+    if dot < 0.0:
+        b, dot = -b, -dot
+    if dot > 0.9995:  # nearly parallel: normalised lerp (error < 1e-7)
+        q = a + weight * (b - a)
+        return q / np.linalg.norm(q)
+    theta = math.acos(min(dot, 1.0))
+    s = math.sin(theta)
+    return (math.sin((1.0 - weight) * theta) / s) * a + (math.sin(weight * theta) / s) * b
+
+
+def _rotation_from_unit_quaternion(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = (float(v) for v in q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def interpolate_poses(start: BodyPose, end: BodyPose, weight: float) -> BodyPose:
+    """``weight * end + (1 - weight) * start`` for poses: position lerp, rotation slerp
+    (appendix C's ``POSE_d' = k POSE_d + (1 - k) POSE``; appendix E's touch-down blend)."""
+    w = float(weight)
+    p = start.position_in_world + w * (end.position_in_world - start.position_in_world)
+    return BodyPose(position_in_world=p, quaternion_xyzw=slerp_quaternion_xyzw(start.quaternion_xyzw, end.quaternion_xyzw, w))
+
+
+# --------------------------------------------------------------------------- config
+@dataclass(frozen=True, kw_only=True)
+class BodyControllerConfig:
+    """Settings of the body controller (appendices B, C; defaults in ``docs/walk_controllers.md``).
+
+    Attributes:
+        kind: ``"none"`` (integrators stay zero), ``"I"`` (appendix B) or ``"II"`` (appendix C);
+            ``"II"``, the thesis' fix for controller I's internal forces.
+        gain: ``k`` per 100 Hz tick, in (0, 1]; 0.02 (time constant ~0.5 s: conservative, the
+            thesis found undamped body integrators hard to keep stable, appendix D).
+        flight_decay_time_s: time constant of the exponential decay of a flight foot's
+            integrator [s]; 0.1 (e^-5 ~ 0.7 % is left after 0.5 s, a short flight phase).
+        max_offset_m: each integrator's length is clipped to this [m]; 0.04 (slips of a few cm).
+    """
+
+    kind: str = "II"
+    gain: float = 0.02
+    flight_decay_time_s: float = 0.1
+    max_offset_m: float = 0.04
+
+    def __post_init__(self) -> None:
+        if self.kind not in BODY_CONTROLLER_KINDS:
+            raise InvalidInputError("config.kind", "must be 'none', 'I' or 'II'", self.kind)
+        _check_number(self.gain, "config.gain", low=0.0, high=1.0, low_open=True)
+        _check_number(self.flight_decay_time_s, "config.flight_decay_time_s", low=0.0, low_open=True)
+        _check_number(self.max_offset_m, "config.max_offset_m", low=0.0, low_open=True)
+
+
+# --------------------------------------------------------------------------- controllers
+class BodyController(abc.ABC):
+    """Per-foot integrators ``I_f`` (body frame) that correct the body pose (appendices B, C)."""
+
+    kind: str = ""
+
+    def __init__(self, config: BodyControllerConfig, params: DogParameters = PARAMETERS) -> None:
+        self.config = config
+        self.params = params
+        self._offsets = np.zeros((4, 3))
+
+    def reset(self) -> None:
+        """Zero every integrator."""
+        self._offsets[:] = 0.0
+
+    @property
+    def offsets_in_body(self) -> np.ndarray:
+        """``(4, 3)`` the integrators ``I_f`` [m], body frame, legs FL, FR, HL, HR (a copy)."""
+        return self._offsets.copy()
+
+    def apply(self, desired_feet_in_body: Any) -> np.ndarray:
+        """``x'_f = x_f + I_f``: the corrected body-relative foot targets ``(4, 3)`` [m]."""
+        x = check_points(desired_feet_in_body, "desired_feet_in_body", (4, 3))
+        return x + self._offsets
+
+    def update(self, *, desired_body: BodyPose, measured_body: BodyPose, measured_joint_angles_rad: Any,
+               stance_mask: Any, dt_s: float = NOMINAL_TICK_S) -> None:
+        """One control tick: integrate the stance feet's errors, decay the flight feet's integrators.
+
+        Args:
+            desired_body: the body pose the step execution wants now (``POSE_d``).
+            measured_body: the body pose motion capture reports (``POSE``).
+            measured_joint_angles_rad: ``(12,)`` measured joint angles (``x_f = FK_f(j_f)``).
+            stance_mask: ``(4,)`` True for feet on the ground.
+            dt_s: the tick length [s] (gains are per 10 ms tick, scaled by ``dt_s / 0.01``).
+        """
+        desired = check_pose(desired_body, "desired_body")
+        measured = check_pose(measured_body, "measured_body")
+        q = as_joint_angles(measured_joint_angles_rad, "measured_joint_angles_rad")
+        if q.shape != (NUM_JOINTS,):
+            raise InvalidInputError("measured_joint_angles_rad", f"must have shape ({NUM_JOINTS},)", q.shape)
+        stance = check_stance_mask(stance_mask)
+        dt = check_dt(dt_s)
+        x_f = foot_positions_in_body(q, self.params)  # (4, 3) body frame
+        X_f = measured.to_world(x_f)
+        increments = self._increments(desired, measured, x_f, X_f, tick_gain(self.config.gain, dt))
+        self._offsets[stance] += increments[stance]
+        self._offsets[~stance] *= math.exp(-dt / self.config.flight_decay_time_s)
+        norms = np.linalg.norm(self._offsets, axis=1)
+        too_long = norms > self.config.max_offset_m
+        self._offsets[too_long] *= (self.config.max_offset_m / norms[too_long])[:, None]
+
+    @abc.abstractmethod
+    def _increments(self, desired: BodyPose, measured: BodyPose, x_f: np.ndarray, X_f: np.ndarray, k: float) -> np.ndarray:
+        """``(4, 3)`` integrator increments for stance feet."""
+
+
+class NullBodyController(BodyController):
+    """``kind="none"``: the integrators stay zero (inputs are still checked)."""
+
+    kind = "none"
+
+    def __init__(self, config: BodyControllerConfig | None = None, params: DogParameters = PARAMETERS) -> None:
+        super().__init__(config if config is not None else BodyControllerConfig(kind="none"), params)
+
+    def _increments(self, desired, measured, x_f, X_f, k):
+        return np.zeros((4, 3))
+
+
+class BodyControllerI(BodyController):
+    """Appendix B: ``I_f += k (POSE_d^-1(X_f) - x_f)`` for stance feet (gain on the foot vectors)."""
+
+    kind = "I"
+
+    def __init__(self, *, gain: float = BodyControllerConfig.gain,
+                 flight_decay_time_s: float = BodyControllerConfig.flight_decay_time_s,
+                 max_offset_m: float = BodyControllerConfig.max_offset_m, params: DogParameters = PARAMETERS) -> None:
+        super().__init__(BodyControllerConfig(kind="I", gain=gain, flight_decay_time_s=flight_decay_time_s,
+                                              max_offset_m=max_offset_m), params)
+
+    def _increments(self, desired, measured, x_f, X_f, k):
+        return k * (desired.to_body(X_f) - x_f)
+
+
+class BodyControllerII(BodyController):
+    """Appendix C: ``POSE_d' = k POSE_d + (1-k) POSE``, ``I_f += POSE_d'^-1(X_f) - x_f`` (gain on the pose)."""
+
+    kind = "II"
+
+    def __init__(self, *, gain: float = BodyControllerConfig.gain,
+                 flight_decay_time_s: float = BodyControllerConfig.flight_decay_time_s,
+                 max_offset_m: float = BodyControllerConfig.max_offset_m, params: DogParameters = PARAMETERS) -> None:
+        super().__init__(BodyControllerConfig(kind="II", gain=gain, flight_decay_time_s=flight_decay_time_s,
+                                              max_offset_m=max_offset_m), params)
+
+    def _increments(self, desired, measured, x_f, X_f, k):
+        # POSE_d' = k POSE_d + (1 - k) POSE (lerp, slerp), as interpolate_poses, without building a BodyPose
+        p = measured.position_in_world + k * (desired.position_in_world - measured.position_in_world)
+        R = _rotation_from_unit_quaternion(slerp_quaternion_xyzw(measured.quaternion_xyzw, desired.quaternion_xyzw, k))
+        return (X_f - p) @ R - x_f
+
+
+def make_body_controller(kind: str | BodyControllerConfig = "II", *, gain: float | None = None,
+                         flight_decay_time_s: float | None = None, max_offset_m: float | None = None,
+                         params: DogParameters = PARAMETERS) -> BodyController:
+    """The body controller of a kind (``"none"``, ``"I"``, ``"II"``) or of a config; keyword
+    arguments override the config's (default) gain, decay time and clip."""
+    config = kind if isinstance(kind, BodyControllerConfig) else BodyControllerConfig(kind=kind)
+    overrides = {k: v for k, v in (("gain", gain), ("flight_decay_time_s", flight_decay_time_s),
+                                   ("max_offset_m", max_offset_m)) if v is not None}
+    if overrides:
+        config = dataclasses.replace(config, **overrides)
+    if config.kind == "none":
+        return NullBodyController(config, params)
+    cls = BodyControllerI if config.kind == "I" else BodyControllerII
+    return cls(gain=config.gain, flight_decay_time_s=config.flight_decay_time_s, max_offset_m=config.max_offset_m, params=params)

@@ -1,0 +1,342 @@
+"""Crossing a terrain: sequential execution with replanning (thesis §3.4.1), the baseline the step
+library (§3.4.2) is compared against.
+
+Loop: measure the stance (motion capture + encoders), ask the step source for the next step,
+check it with the safety monitor (in-circle radii, diagonal distance) and the IK (the foothold
+reachable from the step's body targets); if it fails, or the source has nothing, the robot holds
+its stance and the footstep planner plans from the measured stance (every call counted, the first
+included; planning time is wall-clock and kept apart from execution time, which only the backend
+advances). Then the step is executed (:mod:`stack.walk.executor`). A fall ends the crossing.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from planners.footstep import FootstepPlan, FootstepPlannerConfig, plan_footsteps
+from stack.dog.backend import QuadrupedBackend
+from stack.errors import InvalidInputError
+from stack.terrain.heightmap import Heightmap
+from stack.walk.executor import (
+    OUTCOME_DONE,
+    OUTCOME_FALL,
+    ExecutorConfig,
+    StepExecutor,
+    measured_stance,
+)
+from stack.walk.footholds import FootholdConfig, LittleDogFootstepModel
+from stack.walk.stance import GAIT_ORDER, SafetyConfig, check_step, next_leg
+
+__all__ = [
+    "CrossingConfig",
+    "CrossingResult",
+    "PlannedStep",
+    "StepSource",
+    "SequentialSource",
+    "cross_terrain",
+]
+
+
+@dataclass(frozen=True)
+class PlannedStep:
+    """A step to take: flight ``leg`` to ``target (3,)`` [m]; ``next_target`` is the likely next
+    step's foothold (appendix A.2's B2) or None; ``key`` identifies it in its source."""
+
+    leg: int
+    target: np.ndarray
+    next_target: np.ndarray | None = None
+    key: Any = None
+    slow_factor: float = 1.0
+
+
+class StepSource(abc.ABC):
+    """Where the next step comes from: a single plan (sequential execution) or a library."""
+
+    @abc.abstractmethod
+    def next_step(self, stance: np.ndarray, expected_leg: int) -> PlannedStep | None:
+        """The step to take from the measured ``stance`` (None: nothing usable, plan)."""
+
+    @abc.abstractmethod
+    def add_plan(self, plan: FootstepPlan) -> None:
+        """A new plan from the planner (made from the current stance)."""
+
+    def step_done(self, step: PlannedStep, outcome: str) -> None:  # noqa: B027 - optional hook
+        """The step was executed (``outcome`` from the executor)."""
+
+    def rejected(self, step: PlannedStep) -> None:  # noqa: B027 - optional hook
+        """The safety monitor rejected ``step``."""
+
+
+class SequentialSource(StepSource):
+    """Single-plan sequential execution: the steps of the latest plan, in order (thesis §3.4.1)."""
+
+    def __init__(self) -> None:
+        self.plan: FootstepPlan | None = None
+        self.index = 0
+
+    def next_step(self, stance: np.ndarray, expected_leg: int) -> PlannedStep | None:
+        if self.plan is None or self.index >= len(self.plan.legs):
+            return None
+        i = self.index
+        nxt = self.plan.targets[i + 1] if i + 1 < len(self.plan.legs) else None
+        return PlannedStep(leg=int(self.plan.legs[i]), target=np.asarray(self.plan.targets[i]), next_target=nxt, key=i)
+
+    def add_plan(self, plan: FootstepPlan) -> None:
+        self.plan = plan
+        self.index = 0
+
+    def step_done(self, step: PlannedStep, outcome: str) -> None:
+        self.index += 1
+
+    def rejected(self, step: PlannedStep) -> None:
+        self.plan = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class CrossingConfig:
+    """A crossing's settings (``docs/walking.md``).
+
+    Attributes:
+        goal_radius_m: the goal is reached when the body centre is within this of the goal in x-y
+            [m]; 0.05 (issue 6 §6).
+        plan_goal_fraction: the planner aims the feet's centroid at this fraction of the goal
+            radius, so that the body (which sways about the centroid) ends inside it; 0.5.
+        max_sim_time_s: execution time after which the crossing is given up [s]; 180.
+        max_planner_invocations: planner calls after which the crossing is given up; 40.
+        reach_check: check before each step that every foot of the step is reachable from its
+            body targets (the IK of appendix A.1); True.
+        safety: the safety monitor's rules (thesis §3.4.1: in-circles >= 4 cm, diagonals <= 36 cm).
+        plan_safety: the stricter rules the planner plans with (in-circles >= 4.2 cm, diagonals
+            <= 33 cm), so that a plan's later steps survive the slips and rolling feet of execution
+            without tripping the monitor.
+        plan_reach_margin_m: the planner's footholds must be reachable with every foot pushed
+            this much farther from its hip [m]; 0.01. The monitor checks plain reachability.
+        footholds: the footstep model's terrain and action settings.
+        planner: the footstep planner's search settings.
+        executor: step execution and controllers.
+    """
+
+    goal_radius_m: float = 0.05
+    plan_goal_fraction: float = 0.5
+    max_sim_time_s: float = 180.0
+    max_planner_invocations: int = 40
+    reach_check: bool = True
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    plan_safety: SafetyConfig = field(default_factory=lambda: SafetyConfig(min_incircle_radius_m=0.042,
+                                                                         max_diagonal_distance_m=0.33))
+    plan_reach_margin_m: float = 0.01
+    footholds: FootholdConfig = field(default_factory=FootholdConfig)
+    planner: FootstepPlannerConfig = field(default_factory=FootstepPlannerConfig)
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+
+    def __post_init__(self) -> None:
+        for name in ("goal_radius_m", "max_sim_time_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise InvalidInputError(name, "must be a positive number", v)
+        f = self.plan_goal_fraction
+        if isinstance(f, bool) or not isinstance(f, (int, float)) or not 0.0 < f <= 1.0:
+            raise InvalidInputError("plan_goal_fraction", "must be in (0, 1]", f)
+        n = self.max_planner_invocations
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise InvalidInputError("max_planner_invocations", "must be an integer >= 1", n)
+
+
+@dataclass
+class CrossingResult:
+    """The outcome of a crossing (the CLI's JSON, issue 6 §6).
+
+    Attributes:
+        reached: the body centre ended within the goal radius without a fall.
+        status: ``"reached"``, ``"fall"``, ``"no_plan"`` (no plan from the start),
+            ``"stuck"`` (a later plan failed), ``"time_limit"``, ``"invocation_limit"``.
+        sim_time_s: execution time (backend time from the first step to the end) [s].
+        planner_invocations: every call of the planner, the first included.
+        planning_time_s: wall-clock time in the planner [s].
+        steps: steps executed (ended ones included).
+        falls: 0 or 1.
+        speed_cm_s: straight-line start-to-goal distance over ``sim_time_s`` [cm/s].
+        replans: why each replanning happened (``"start"``, ``"incircle"``, ``"diagonal"``,
+            ``"unreachable"``, ``"plan_end"``, ...).
+        control_time_s: wall-clock time in the controllers (for the real-time factor).
+        backend_time_s: wall-clock time in the backend.
+    """
+
+    reached: bool
+    status: str
+    sim_time_s: float
+    planner_invocations: int
+    planning_time_s: float
+    steps: int
+    falls: int
+    speed_cm_s: float
+    replans: list[str]
+    final_distance_m: float
+    control_time_s: float
+    execution_wall_s: float
+    step_outcomes: list[str]
+    fall_reason: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "reached": bool(self.reached),
+            "status": self.status,
+            "sim_time_s": round(float(self.sim_time_s), 4),
+            "planner_invocations": int(self.planner_invocations),
+            "planning_time_s": round(float(self.planning_time_s), 4),
+            "steps": int(self.steps),
+            "falls": int(self.falls),
+            "speed_cm_s": round(float(self.speed_cm_s), 3),
+            "final_distance_m": round(float(self.final_distance_m), 4),
+            "fall_reason": self.fall_reason or None,
+            "replans": list(self.replans),
+            "step_outcomes": {k: self.step_outcomes.count(k) for k in sorted(set(self.step_outcomes))},
+            "execution_wall_s": round(float(self.execution_wall_s), 3),
+            "realtime_factor": round(float(self.sim_time_s / self.execution_wall_s), 2) if self.execution_wall_s > 0 else None,
+        }
+
+
+def cross_terrain(
+    backend: QuadrupedBackend,
+    heightmap: Heightmap | None,
+    goal_xy: Any,
+    *,
+    config: CrossingConfig = CrossingConfig(),
+    source: StepSource | None = None,
+    recorder: Any = None,
+) -> CrossingResult:
+    """Walk from the backend's current state to ``goal_xy`` (thesis §3.4.1).
+
+    The robot must already stand (``backend.reset`` at a standing start). ``source`` defaults to
+    :class:`SequentialSource`; the step library plugs in here.
+    """
+    goal = np.asarray(goal_xy, dtype=np.float64).reshape(-1)
+    if goal.shape != (2,) or not np.all(np.isfinite(goal)):
+        raise InvalidInputError("goal_xy", "must be 2 finite numbers [m]", goal.tolist())
+    if heightmap is not None and not bool(heightmap.contains(goal[None, :])[0]):
+        raise InvalidInputError("goal_xy", "must lie on the terrain", goal.tolist())
+    source = source if source is not None else SequentialSource()
+    params = backend.params
+    # the planner plans with margins (stricter safety rules, feet reachable with slack) so that a
+    # plan survives the slips and rolling feet of execution; the monitor checks the thesis' rules
+    # and plain reachability on the measured stance
+    plan_footholds = replace(config.footholds, safety=config.plan_safety, reach_margin_m=config.plan_reach_margin_m)
+    model = LittleDogFootstepModel(heightmap, goal, goal_radius_m=config.goal_radius_m * config.plan_goal_fraction,
+                                   config=plan_footholds, params=params)
+    monitor = LittleDogFootstepModel(heightmap, goal, goal_radius_m=config.goal_radius_m,
+                                     config=replace(config.footholds, safety=config.safety, reach_margin_m=0.0),
+                                     params=params)
+    executor = StepExecutor(backend, heightmap, config=config.executor, recorder=recorder)
+    state = backend.state()
+    start_xy = state.body.position_in_world[:2].copy()
+    t_start = state.time_s
+    invocations = 0
+    planning_time = 0.0
+    steps = 0
+    replans: list[str] = []
+    outcomes: list[str] = []
+    expected_leg = GAIT_ORDER[0] if not config.safety.gait_order else config.safety.gait_order[0]
+    status = ""
+    wall0 = time.perf_counter()
+    planning_wall = 0.0
+    pending_reason = "start"
+
+    def at_goal(s) -> bool:
+        return float(np.linalg.norm(s.body.position_in_world[:2] - goal)) <= config.goal_radius_m
+
+    while True:
+        if state.fallen:
+            status = "fall"
+            break
+        if at_goal(state):
+            status = "reached"
+            break
+        if state.time_s - t_start > config.max_sim_time_s:
+            status = "time_limit"
+            break
+        stance = measured_stance(state, params)
+        step = source.next_step(stance, expected_leg)
+        reason = pending_reason if step is None else _unsafe_reason(stance, step, config, monitor, executor)
+        if step is None or reason:
+            if reason and step is not None:
+                source.rejected(step)
+            if invocations >= config.max_planner_invocations:
+                status = "invocation_limit"
+                break
+            replans.append(reason or "plan_end")
+            p0 = time.perf_counter()
+            gait = config.safety.gait_order
+            k = gait.index(expected_leg)
+            # every leg may start a replan (gait order from the expected one): after a slip the
+            # gait's next leg may be stuck while another can step (thesis §3.4.1 replans from the
+            # current stance)
+            firsts = expected_leg if invocations == 0 else tuple(gait[(k + j) % 4] for j in range(4))
+            plan = plan_footsteps(model, stance, firsts, config.planner)
+            if not plan.found and invocations > 0:
+                # the measured stance itself may break the planner's margins (a slip, a rolled
+                # foot): the same invocation searches again with the monitor's rules, so the
+                # robot can step out of it (both searches count in the planning time)
+                plan = plan_footsteps(monitor, stance, firsts, config.planner)
+            dt_plan = time.perf_counter() - p0
+            planning_time += dt_plan
+            planning_wall += dt_plan
+            invocations += 1
+            if recorder is not None:
+                recorder.record_plan(time_s=state.time_s, planning_time_s=dt_plan, status=plan.status,
+                                     steps=len(plan.legs), reason=replans[-1])
+            if not plan.found or len(plan.legs) == 0:
+                status = "no_plan" if invocations == 1 else "stuck"
+                break
+            source.add_plan(plan)
+            executor.hold()
+            step = source.next_step(stance, expected_leg)
+            if step is None:
+                status = "stuck"
+                break
+            pending_reason = "plan_end"
+        o = executor.execute(stance, step.leg, step.target, next_target=step.next_target, slow_factor=step.slow_factor)
+        steps += 1
+        outcomes.append(o.outcome)
+        source.step_done(step, o.outcome)
+        if recorder is not None:
+            recorder.record_step(leg=step.leg, stance=stance, target=step.target, start_time_s=o.start_time_s,
+                                 end_time_s=o.end_time_s, outcome=o.outcome)
+        state = o.state
+        if o.outcome == OUTCOME_FALL:
+            status = "fall"
+            break
+        if o.outcome != OUTCOME_DONE:
+            pending_reason = o.outcome
+            source.rejected(step)
+            executor.hold()
+        expected_leg = next_leg(step.leg, config.safety.gait_order)
+
+    sim_time = state.time_s - t_start
+    distance = float(np.linalg.norm(goal - start_xy))
+    reached = status == "reached"
+    execution_wall = time.perf_counter() - wall0 - planning_wall
+    return CrossingResult(
+        reached=reached, status=status, sim_time_s=sim_time, planner_invocations=invocations,
+        planning_time_s=planning_time, steps=steps, falls=int(status == "fall"),
+        speed_cm_s=100.0 * distance / sim_time if sim_time > 0 else 0.0,
+        replans=replans, final_distance_m=float(np.linalg.norm(state.body.position_in_world[:2] - goal)),
+        control_time_s=executor.control_time_s, execution_wall_s=execution_wall, step_outcomes=outcomes,
+        fall_reason=state.fall_reason if state.fallen else "",
+    )
+
+
+def _unsafe_reason(stance: np.ndarray, step: PlannedStep, config: CrossingConfig, model: Any, executor: StepExecutor) -> str:
+    """``""`` if the safety monitor passes ``step`` from the measured stance, else the rule broken."""
+    verdict = check_step(stance, step.leg, step.target, config.safety)
+    if not verdict.safe:
+        return verdict.reason
+    check = getattr(model, "step_reachable", None)
+    if config.reach_check and check is not None and not check(stance, step.leg, step.target):
+        return "unreachable"
+    return ""

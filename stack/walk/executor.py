@@ -1,0 +1,273 @@
+"""Executing one step on a backend (thesis §3.4.1, appendices A–E): the step trajectory of
+appendix A tracked at 100 Hz, the body controller (B/C), the global flight-foot controller (D),
+the virtual bumpers and reachability forces (E), and the flight phase's slow-down.
+
+The executor talks only to :class:`~stack.dog.backend.QuadrupedBackend` (plain arrays): it works
+on PyBullet, the fake backend and a real robot alike.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from stack.dog.backend import JointCommand, QuadrupedBackend, QuadrupedState
+from stack.dog.kinematics import foot_positions_in_world, stance_ik
+from stack.dog.model import PARAMETERS, BodyPose, DogParameters
+from stack.errors import InvalidInputError
+from stack.terrain.heightmap import Heightmap
+from stack.walk.body_controller import make_body_controller
+from stack.walk.body_targets import BodyTargetConfig
+from stack.walk.flight_controller import FlightFootController
+from stack.walk.footholds import FootholdConfig
+from stack.walk.step_trajectory import StepTimingConfig, StepTrajectory, plan_step
+
+__all__ = [
+    "ExecutorConfig",
+    "StepOutcome",
+    "StepExecutor",
+    "measured_stance",
+    "OUTCOME_DONE",
+    "OUTCOME_UNREACHABLE",
+    "OUTCOME_FALL",
+    "OUTCOME_TIMEOUT",
+]
+
+#: Body origin above the terrain while walking [m]: the footstep planner's nominal body height
+#: above the foot-sphere centres (reachability is planned there) plus the foot radius.
+WALKING_BODY_HEIGHT_M = FootholdConfig().nominal_body_height_m + PARAMETERS.foot_radius_m
+
+OUTCOME_DONE = "done"
+OUTCOME_UNREACHABLE = "unreachable"
+OUTCOME_FALL = "fall"
+OUTCOME_TIMEOUT = "timeout"
+
+
+def measured_stance(state: QuadrupedState, params: DogParameters = PARAMETERS) -> np.ndarray:
+    """``(4, 3)`` foot-sphere centres in the world [m] from a measured state (body pose from motion
+    capture, joint angles from the encoders): what the robot believes its stance is."""
+    return foot_positions_in_world(state.body, state.joint_angles_rad, params)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExecutorConfig:
+    """How a step is executed (``docs/walking.md``).
+
+    Attributes:
+        body_controller: ``"II"`` (appendix C, default), ``"I"`` (appendix B) or ``"none"``.
+        body_controller_gain: the body controller's gain per 10 ms tick; 0.02 (~0.5 s time constant).
+        flight_controller: use the global flight-foot controller (appendix D); True.
+        flight_controller_gain: its integral gain per tick; 0.05.
+        bumpers: use the virtual bumpers and reachability forces (appendix E); True.
+        touchdown_extra_s: after the planned flight, keep pressing the flight foot down (1 mm per
+            tick, at most this long) until it reports contact [s]; 0.1.
+        touchdown_push_m: how far below its target the flight foot may be commanded then [m]; 0.01.
+        max_step_time_s: a step that takes longer (the slow-down) is ended [s]; 6.
+        body_targets: appendix A's body targets (``docs/step_execution.md``), with the body
+            ``WALKING_BODY_HEIGHT_M`` = 0.1457 m above the terrain: the footstep planner's nominal
+            0.1354 m above the foot centres (reachability is planned at that height).
+        timing: appendix A's timing; walking defaults 0.15 m/s body, 0.5 m/s foot (the faster
+            0.3 / 1.0 fell on flat ground: feet land 1-3 cm off, ``docs/walking.md``).
+    """
+
+    body_controller: str = "II"
+    body_controller_gain: float = 0.02
+    flight_controller: bool = True
+    flight_controller_gain: float = 0.05
+    bumpers: bool = True
+    touchdown_extra_s: float = 0.1
+    touchdown_push_m: float = 0.01
+    max_step_time_s: float = 6.0
+    body_targets: BodyTargetConfig = field(default_factory=lambda: BodyTargetConfig(nominal_body_height_m=WALKING_BODY_HEIGHT_M))
+    timing: StepTimingConfig = field(default_factory=lambda: StepTimingConfig(max_body_speed_m_s=0.15, max_foot_speed_m_s=0.5))
+
+    def __post_init__(self) -> None:
+        if self.body_controller not in ("none", "I", "II"):
+            raise InvalidInputError("body_controller", "must be 'none', 'I' or 'II'", self.body_controller)
+        for name in ("body_controller_gain", "flight_controller_gain"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
+                raise InvalidInputError(name, "must be a number in [0, 1]", v)
+        for name in ("touchdown_extra_s", "touchdown_push_m", "max_step_time_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise InvalidInputError(name, "must be a finite number >= 0", v)
+
+
+@dataclass
+class StepOutcome:
+    """What happened to one step.
+
+    Attributes:
+        outcome: ``"done"``, ``"unreachable"`` (a foothold could not be reached from the body
+            target: the step was ended, the foot put down), ``"fall"``, ``"timeout"``.
+        start_time_s / end_time_s: backend time at the step's start and end [s].
+        trajectory: the step trajectory that was executed (appendix A).
+        landed_in_world: where the flight foot ended [m] (measured).
+        slowdown_ticks: ticks at which the flight phase ran slower than planned.
+        final_body: the last desired body pose (the next step starts its spline there).
+    """
+
+    outcome: str
+    start_time_s: float
+    end_time_s: float
+    trajectory: StepTrajectory
+    landed_in_world: np.ndarray
+    slowdown_ticks: int
+    final_body: BodyPose
+    state: QuadrupedState
+
+
+class StepExecutor:
+    """Runs steps on a backend. One executor per crossing (the controllers' integrators persist
+    across steps, the flight-foot integrator is reset per step)."""
+
+    def __init__(self, backend: QuadrupedBackend, heightmap: Heightmap | None, *,
+                 config: ExecutorConfig = ExecutorConfig(), recorder: Any = None) -> None:
+        self.backend = backend
+        self.heightmap = heightmap
+        self.config = config
+        self.params = backend.params
+        self.recorder = recorder
+        self.body_controller = make_body_controller(config.body_controller, gain=config.body_controller_gain)
+        self.flight_controller = FlightFootController(gain=config.flight_controller_gain) if config.flight_controller else None
+        self.bumpers = None
+        if config.bumpers and heightmap is not None:
+            from stack.walk.bumpers import VirtualBumpers
+
+            self.bumpers = VirtualBumpers(heightmap)
+        self._last_q = None
+        self.desired_body: BodyPose | None = None
+        self._end_velocity: np.ndarray | None = None
+        self.control_time_s = 0.0  # wall-clock time spent in the controllers (not the backend)
+
+    # ------------------------------------------------------------------ one step
+    def execute(self, stance: np.ndarray, leg: int, target: np.ndarray, *,
+                next_target: np.ndarray | None = None, slow_factor: float = 1.0) -> StepOutcome:
+        """Execute a step of ``leg`` to ``target`` from the measured ``stance``.
+
+        ``slow_factor`` ≥ 1 stretches the step's clock (the step library's slow-down of a
+        repeated step, thesis §3.4.2).
+        """
+        import time
+
+        backend = self.backend
+        state = backend.state()
+        body_start = self.desired_body if self.desired_body is not None else state.body
+        v0 = self._end_velocity if self.desired_body is not None else None
+        traj = plan_step(self.heightmap, stance, leg, target, body_start=body_start, next_target=next_target,
+                         body_config=self.config.body_targets, timing=self.config.timing,
+                         body_start_velocity_m_s=v0, params=self.params)
+        dt = backend.command_period_s
+        rate_scale = 1.0 / max(1.0, float(slow_factor))
+        t0 = state.time_s
+        tau = 0.0
+        slow_ticks = 0
+        outcome = OUTCOME_DONE
+        if self.flight_controller is not None:
+            self.flight_controller.reset()
+        extra_ticks = 0
+        max_extra = int(round(self.config.touchdown_extra_s / dt))
+        limit_s = self.config.max_step_time_s + traj.duration_s / rate_scale
+        while True:
+            c0 = time.perf_counter()
+            tt = min(tau, traj.duration_s)
+            cmd = traj.command_at(tt, solve_ik=False)
+            in_flight = bool(cmd.in_flight)
+            feet_des = cmd.feet_in_world
+            if tau >= traj.duration_s and extra_ticks > 0:
+                feet_des = feet_des.copy()
+                feet_des[leg, 2] -= min(self.config.touchdown_push_m, 0.001 * extra_ticks)
+            body_des = BodyPose(position_in_world=cmd.body_position_in_world, quaternion_xyzw=cmd.body_quaternion_xyzw)
+            q, body_cmd, flight_world, flight_body_cmd = self._command(body_des, feet_des, leg, in_flight,
+                                                                       traj.flight_fraction(tt) if in_flight else 0.0)
+            self.control_time_s += time.perf_counter() - c0
+            state = backend.step(JointCommand.hold(q))
+            c0 = time.perf_counter()
+            self._update_controllers(body_cmd, state, leg, in_flight, flight_world, flight_body_cmd)
+            if self.recorder is not None:
+                self.recorder.record_tick(state=state, commanded_joint_angles_rad=q)
+            if state.fallen:
+                outcome = OUTCOME_FALL
+                self.control_time_s += time.perf_counter() - c0
+                break
+            rate = 1.0
+            if in_flight:
+                foot = measured_stance(state, self.params)[leg]
+                rate = float(traj.flight_slowdown_rate(foot, tt))
+                if rate < 1.0:
+                    slow_ticks += 1
+            tau += dt * rate * rate_scale
+            self.control_time_s += time.perf_counter() - c0
+            if tau >= traj.duration_s:
+                contacts = state.foot_contacts
+                if contacts is None or bool(contacts[leg]) or extra_ticks >= max_extra:
+                    break
+                extra_ticks += 1
+            if state.time_s - t0 > limit_s:
+                outcome = OUTCOME_TIMEOUT
+                break
+        self.desired_body = traj.body_pose_at(min(tau, traj.duration_s))
+        self._end_velocity = np.asarray(traj.body_end_velocity_m_s)
+        landed = measured_stance(state, self.params)[leg]
+        return StepOutcome(outcome=outcome, start_time_s=t0, end_time_s=state.time_s, trajectory=traj,
+                           landed_in_world=landed, slowdown_ticks=slow_ticks, final_body=self.desired_body, state=state)
+
+    def hold(self) -> None:
+        """Forget the desired body (after a replan or an ended step the next step's spline starts
+        at the measured pose, at rest)."""
+        self.desired_body = None
+        self._end_velocity = None
+
+    # ------------------------------------------------------------------ internals
+    def _command(self, body_des: BodyPose, feet_des: np.ndarray, leg: int, in_flight: bool,
+                 flight_fraction: float) -> tuple[np.ndarray, BodyPose, np.ndarray, np.ndarray | None]:
+        """One tick's joint angles (``docs/walking.md``, per-tick order):
+
+        1. appendix E: the bumpers and reach forces correct the body target; stance feet stay on
+           their footholds, the flight foot moves with the body (blended back near touch-down);
+        2. appendix B/C: the body controller's integrators are added to every foot;
+        3. appendix D: the flight foot's integrator on top (it tracks the moved-with-body target);
+        4. IK (the bumpers' never-failing leg IK: an unreachable target gets its leg's closest
+           reachable point, never a clipped joint).
+        """
+        mask = np.ones(4, dtype=bool)
+        if in_flight:
+            mask[leg] = False
+        if self.bumpers is not None:
+            res = self.bumpers.body_correction(body_des, feet_des, stance_mask=mask, flight_phase_fraction=float(flight_fraction),
+                                               dt_s=self.backend.command_period_s)
+            body_cmd = res.body_target
+            x = res.feet_in_body
+        else:
+            body_cmd = body_des
+            x = body_des.to_body(feet_des)
+        x = self.body_controller.apply(x)
+        flight_world = body_cmd.to_world(x[leg] - self.body_controller.offsets_in_body[leg])
+        flight_cmd = None
+        if in_flight and self.flight_controller is not None:
+            x[leg] = x[leg] + self.flight_controller.offset_in_body
+            flight_cmd = x[leg].copy()
+        if self.bumpers is not None:
+            q, _, _ = self.bumpers.solve_legs(x)
+        else:
+            ik = stance_ik(np.zeros(3), np.eye(3), x, self.params)
+            q = np.where(np.repeat(ik.reachable, 3), ik.joint_angles, self._last_q if self._last_q is not None else 0.0)
+        self._last_q = q
+        return q, body_cmd, flight_world, flight_cmd
+
+    def _update_controllers(self, body_cmd: BodyPose, state: QuadrupedState, leg: int, in_flight: bool,
+                            flight_world: np.ndarray, flight_cmd: np.ndarray | None) -> None:
+        dt = self.backend.command_period_s
+        mask = np.ones(4, dtype=bool)
+        if in_flight:
+            mask[leg] = False
+        self.body_controller.update(desired_body=body_cmd, measured_body=state.body,
+                                    measured_joint_angles_rad=state.joint_angles_rad, stance_mask=mask, dt_s=dt)
+        if in_flight and self.flight_controller is not None:
+            self.flight_controller.update(desired_body=body_cmd, measured_body=state.body,
+                                          desired_foot_in_world=flight_world, dt_s=dt,
+                                          commanded_foot_in_body=flight_cmd)

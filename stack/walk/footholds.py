@@ -1,0 +1,820 @@
+"""The LittleDog footstep model for :mod:`planners.footstep` (thesis §3.4.1, after Chestnutt [10]).
+
+State: the four foot-sphere centres during stance (``(4, 3)``, :mod:`stack.walk.stance`). From a
+stance, the next leg of the gait sequence (:data:`~stack.walk.stance.GAIT_ORDER`) may step to a
+discrete set of displacements around its nominal position in the *stance frame* (origin: the
+centroid of the four feet in x-y; x axis: from the hind feet's centroid to the front feet's), or
+step in place. Each displaced point is moved to the best foothold within ``snap_radius_m``
+(Chestnutt's local foothold adjustment) on a foothold cost map precomputed over the heightmap
+grid, and the foot centre's z is where the foot sphere rests on the terrain there.
+
+A candidate is valid when
+
+* its foothold is valid: on the map and within the slope, roughness and edge limits;
+* it keeps ``min_foot_separation_m`` from the other three feet (no foot collisions);
+* the safety monitor's rules hold (:func:`~stack.walk.stance.check_steps`: the support triangle's
+  in-circle and the probable next step's >= 4 cm, diagonal feet <= 36 cm);
+* the legs reach through the IK (:func:`~stack.dog.kinematics.stance_ik`, one call for all
+  candidates) at four nominal body poses (appendix A.2, :func:`nominal_body_poses`): *lift-off*
+  (the stance before the step, the body just inside the support triangle on its way to the
+  body target B1, a weighted average of the support feet: B1'), *touchdown* (the stance after
+  the step, the body at the last point towards the next step's B1 still inside the current
+  support triangle, B2'),
+  *rest* (the stance after the step, the body over its centroid) and the *next lift-off* (the
+  next step's B1' from the stance after this one: a look-ahead that keeps the search out of
+  stances the next leg cannot leave). The body stands ``nominal_body_height_m`` above the mean
+  foot-centre height, its x axis from the hind feet's centroid to the front feet's and its y
+  axis from the right feet to the left.
+
+Cost of a step (beyond the planner's unit step cost): the foothold's cost, the snap-distance cost
+and a heading cost (the stance frame's yaw away from the bearing to the goal); a step in place
+pays no foothold cost. Heuristic: the centroid's distance to the goal circle over the body's
+advance per step, ``max_stride_m / 4``.
+
+Foothold features, on the *resting surface* ``R(x, y)`` (the foot-sphere centre's height when it
+rests on the terrain at x-y: smoother than the terrain, and a crevice that wedges the foot is a
+flat minimum of it): slope = tilt of a plane fitted to ``R`` over the foot window (the contact
+normal's tilt), roughness = RMS residual of that fit, edge = the largest change of ``R`` within
+``edge_radius_m`` (how far the foot drops or climbs if it lands that far off). All three are
+box / disc filters over the grid (``scipy.ndimage``); the resting heights come from a numba kernel
+(the same surface samples as :func:`stack.dog.pybullet_backend.resting_foot_heights`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numba as nb
+import numpy as np
+from scipy import ndimage as ndi
+
+from planners.footstep import FootstepPlan, FootstepPlannerConfig, plan_footsteps
+from stack.dog.kinematics import stance_ik
+from stack.dog.model import PARAMETERS, DogParameters
+from stack.errors import InvalidInputError
+from stack.terrain.heightmap import Heightmap
+from stack.walk.stance import FL, FR, GAIT_ORDER, HL, HR, SafetyConfig, check_steps, support_legs, support_roles
+
+__all__ = [
+    "FootholdConfig",
+    "FootholdMap",
+    "LittleDogFootstepModel",
+    "foothold_map",
+    "resting_heights",
+    "standing_stance",
+    "stance_frames",
+    "nominal_body_poses",
+    "POSE_NAMES",
+    "plan_crossing",
+]
+
+_FRONT = np.array([FL, FR])
+_HIND = np.array([HL, HR])
+_LEFT = np.array([FL, HL])
+_RIGHT = np.array([FR, HR])
+_SUPPORT = np.array([support_legs(i) for i in range(4)])  # (4, 3)
+_ROLES = np.array([support_roles(i) for i in range(4)])  # (4, 3): single, action, nonaction
+#: The heading cost fades out linearly within this distance of the goal (where the bearing to
+#: the goal is no longer meaningful) [m].
+_HEADING_FADE_M = 0.1
+#: leg -> (front/hind sign, left/right sign) of its nominal position in the stance frame
+_LEG_SIGNS = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
+
+
+def _positive(name: str, value: Any, *, allow_zero: bool = False) -> None:
+    ok = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+    ok = ok and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        raise InvalidInputError(name, "must be a finite number " + (">= 0" if allow_zero else "> 0"), value)
+
+
+@dataclass(frozen=True, kw_only=True)
+class FootholdConfig:
+    """The footstep model's parameters (reasons and measurements: ``docs/footstep_planner.md``).
+
+    Foothold features and limits (on the resting surface, see the module docstring):
+        slope_limit_rad: steepest contact-normal tilt; 0.5 rad (28.6 deg), inside the friction
+            cone of the foot (0.8 -> 38.7 deg) with a margin for slips.
+        roughness_limit_m: RMS residual of the plane fit over the foot window; 0.004 m.
+        edge_limit_m: largest change of the resting height within ``edge_radius_m``; 0.02 m (a
+            foot landing ``edge_radius_m`` off climbs or drops at most 2 cm).
+        foot_window_m: half width of the plane-fit window; 0.01 m (the foot radius).
+        edge_radius_m: radius of the edge window; 0.015 m (the foot radius plus ~5 mm of
+            placement error).
+        slope_cost, roughness_cost, edge_cost: extra cost [steps] of a feature at its limit (the
+            cost grows with the square of feature / limit); 0.3 each (a foothold at all three
+            limits costs about one extra step).
+        snap_radius_m: a displaced point moves to the cheapest valid foothold within this
+            radius (Chestnutt's foothold adjustment); 0.02 m (covers the displacement set's 3 cm
+            lattice but for its cells' corners; without it modular-rocks crossings took 4.5x the
+            expansions and 5 more steps).
+        snap_distance_cost: extra cost [steps] of moving a full ``snap_radius_m``; 0.1 (prefers
+            the displaced point among near-equal footholds).
+        heading_cost: extra cost [steps per rad] of the stance frame's yaw after the step away
+            from the bearing to the goal; 2.0 (keeps the robot facing the goal: without it the
+            lateral offsets let the stance turn and shear into dead ends and most crossings ran
+            out of time; 0.5 took 8-30x the expansions).
+
+    Displacement set (stance frame, relative to the leg's nominal position) [m]:
+        forward_m: forward strides; (0.03, 0.06, 0.09, 0.12, 0.15).
+        backward_m: backward steps; (-0.03,).
+        lateral_m: sideways offsets combined with every fore-aft value (0 included);
+            (-0.03, 0.0, 0.03).
+        max_stride_m: the stride the heuristic credits each foot with per gait cycle [m] (the
+            body advances ``max_stride_m / 4`` per step: each foot moves once in four steps);
+            0.18. Plans stride 15-16.5 cm on average and 21-27 cm at most: 0.18 keeps the
+            estimate of the steps to go a little optimistic but close, which keeps the weighted
+            search fast (0.22: up to 5.6x the expansions in the worst cases; 0.27, the
+            displacement set's steady-state reach: modular-rocks searches ~30x longer, some
+            failing; docs/footstep_planner.md).
+        Every (fore-aft, lateral) pair with fore-aft in ``backward_m + (0,) + forward_m`` is a
+        candidate, plus the step in place (the current foothold): 7 x 3 + 1 = 22.
+
+    Nominal stance and body:
+        nominal_half_length_m: fore-aft half distance of the nominal footprint; 0.0667 (the
+            standing pose's feet, ``stack.dog.model``).
+        nominal_half_width_m: lateral half distance; 0.08 (the standing pose's 0.0735 widened:
+            the standing footprint's support triangles have a 4.09 cm in-circle, just above the
+            safety rule's 4 cm; 0.08 gives 4.25 cm; plans are as fast and as long).
+        nominal_body_height_m: body origin above the mean foot-centre height; 0.1354 (the
+            standing pose: the step execution's 0.1457 above the terrain on flat ground).
+        body_target_weights: weights of the *single*, *action* and *nonaction* support feet in
+            the body target B1 (appendix A.2); (0.375, 0.375, 0.25), the step execution's
+            (:class:`stack.walk.body_targets.BodyTargetConfig`): less sway than the centroid.
+        body_support_margin_m: how far inside the support triangle the nominal body is at
+            lift-off and touchdown (appendix A.2's "by some margin"); 0.015, the step
+            execution's entry and exit margins.
+        reach_margin_m: every foot must also be reachable when pushed this much farther from its
+            hip (slack for slips and tracking errors); 0 (1 cm shortened the strides by ~2 cm and
+            cost 3-4x the expansions on the rocks without fewer failed replans after 1 cm slips;
+            docs/footstep_planner.md).
+        min_foot_separation_m: smallest x-y distance between a foothold and the other feet;
+            0.05 (two foot spheres plus the lower legs' capsules).
+        check_ik: test reachability (switch off only to measure its effect).
+        max_step_over_m: *our addition*: the terrain between lift-off and touch-down may rise at
+            most this above the higher foothold's ground [m]: the flight foot swings over it; 0.05
+            (the leg's reach above the feet at walking height; ``None``: off). Without it the
+            planner stepped over a 40 cm wall.
+        min_body_clearance_m: *our addition*: at the step's touch-down and rest poses the body
+            box's underside clears the highest terrain under it by this [m]; 0.005 (the box is
+            0.14 m tall around the body origin, its underside ~7.6 cm above the feet's ground;
+            rocks reach 7 cm; ``None``: off). Body contact is a fall (``docs/dog_backend.md``).
+        safety: the safety monitor's rules.
+    """
+
+    slope_limit_rad: float = 0.5
+    roughness_limit_m: float = 0.004
+    edge_limit_m: float = 0.02
+    foot_window_m: float = 0.01
+    edge_radius_m: float = 0.015
+    slope_cost: float = 0.3
+    roughness_cost: float = 0.3
+    edge_cost: float = 0.3
+    snap_radius_m: float = 0.02
+    snap_distance_cost: float = 0.1
+    heading_cost: float = 2.0
+    forward_m: tuple[float, ...] = (0.03, 0.06, 0.09, 0.12, 0.15)
+    backward_m: tuple[float, ...] = (-0.03,)
+    lateral_m: tuple[float, ...] = (-0.03, 0.0, 0.03)
+    max_stride_m: float = 0.18
+    nominal_half_length_m: float = 0.0667
+    nominal_half_width_m: float = 0.08
+    nominal_body_height_m: float = 0.1354
+    body_target_weights: tuple[float, float, float] = (0.375, 0.375, 0.25)
+    body_support_margin_m: float = 0.015
+    reach_margin_m: float = 0.0
+    min_foot_separation_m: float = 0.05
+    check_ik: bool = True
+    max_step_over_m: float | None = 0.05
+    min_body_clearance_m: float | None = 0.005
+    safety: SafetyConfig = SafetyConfig()
+
+    def __post_init__(self) -> None:
+        for name in ("slope_limit_rad", "roughness_limit_m", "edge_limit_m", "foot_window_m", "edge_radius_m",
+                     "nominal_half_length_m", "nominal_half_width_m", "nominal_body_height_m", "max_stride_m"):
+            _positive(name, getattr(self, name))
+        for name in ("slope_cost", "roughness_cost", "edge_cost", "snap_radius_m", "snap_distance_cost",
+                     "heading_cost", "body_support_margin_m", "reach_margin_m", "min_foot_separation_m"):
+            _positive(name, getattr(self, name), allow_zero=True)
+        if self.slope_limit_rad >= math.pi / 2:
+            raise InvalidInputError("slope_limit_rad", "must be below pi/2", self.slope_limit_rad)
+        for name, sign in (("forward_m", 1), ("backward_m", -1), ("lateral_m", 0)):
+            values = getattr(self, name)
+            if not isinstance(values, tuple) or not all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
+                raise InvalidInputError(name, "must be a tuple of finite numbers [m]", values)
+            if sign and not all(sign * v > 0 for v in values):
+                raise InvalidInputError(name, "forward values must be > 0, backward values < 0", values)
+        if not self.forward_m:
+            raise InvalidInputError("forward_m", "needs at least one forward stride", self.forward_m)
+        if 0.0 not in self.lateral_m:
+            raise InvalidInputError("lateral_m", "must include 0 (straight ahead)", self.lateral_m)
+        w = self.body_target_weights
+        if not isinstance(w, tuple) or len(w) != 3 or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in w):
+            raise InvalidInputError("body_target_weights", "must be three positive numbers", w)
+        if not isinstance(self.check_ik, bool):
+            raise InvalidInputError("check_ik", "must be a bool", self.check_ik)
+        if not isinstance(self.safety, SafetyConfig):
+            raise InvalidInputError("safety", "must be a SafetyConfig", type(self.safety).__name__)
+        if tuple(self.safety.gait_order) != GAIT_ORDER:
+            raise InvalidInputError("safety.gait_order", "must be the planner's gait GAIT_ORDER", self.safety.gait_order)
+
+    def displacements(self) -> np.ndarray:
+        """``(M, 2)`` the (fore-aft, lateral) displacements in the stance frame [m] (no step in place)."""
+        fore = (*self.backward_m, 0.0, *self.forward_m)
+        return np.array([(dx, dy) for dx in fore for dy in self.lateral_m], dtype=np.float64)
+
+
+
+
+# =========================================================================== resting surface
+@nb.njit(cache=True)
+def _resting_kernel(H, res, ox, oy, px, py, radius, spacing):  # pragma: no cover - compiled
+    ny, nx = H.shape
+    n = int(math.ceil(radius / spacing))
+    r2 = radius * radius
+    out = np.empty(px.shape[0])
+    for k in range(px.shape[0]):
+        best = -np.inf
+        for a in range(-n, n + 1):
+            du = a * spacing
+            for b in range(-n, n + 1):
+                dv = b * spacing
+                d2 = du * du + dv * dv
+                if d2 > r2:
+                    continue
+                fx = (px[k] + du - ox) / res
+                fy = (py[k] + dv - oy) / res
+                if not (fx >= 0.0 and fy >= 0.0 and fx <= nx - 1 and fy <= ny - 1):
+                    best = np.nan
+                    break
+                ix = min(int(math.floor(fx)), nx - 2)
+                iy = min(int(math.floor(fy)), ny - 2)
+                tx = fx - ix
+                ty = fy - iy
+                if tx + ty <= 1.0:
+                    h = H[iy, ix] + tx * (H[iy, ix + 1] - H[iy, ix]) + ty * (H[iy + 1, ix] - H[iy, ix])
+                else:
+                    h = (H[iy + 1, ix + 1] + (1.0 - tx) * (H[iy + 1, ix] - H[iy + 1, ix + 1])
+                         + (1.0 - ty) * (H[iy, ix + 1] - H[iy + 1, ix + 1]))
+                z = h + math.sqrt(r2 - d2)
+                if z > best:
+                    best = z
+            if best != best:  # NaN: off the map
+                break
+        out[k] = best
+    return out
+
+
+def resting_heights(heightmap: Heightmap, xy_in_world: Any, radius_m: float, sample_spacing_m: float = 0.001) -> np.ndarray:
+    """World z [m] of foot-sphere centres resting on the terrain at ``(K, 2)`` x-y points: the
+    highest ``h(s) + sqrt(r^2 - |s - xy|^2)`` over surface samples ``s`` within the radius on a
+    ``sample_spacing_m`` grid (the samples of :func:`stack.dog.pybullet_backend.resting_foot_heights`,
+    without PyBullet). NaN where the disc leaves the map."""
+    xy = np.ascontiguousarray(np.asarray(xy_in_world, dtype=np.float64).reshape(-1, 2))
+    return _resting_kernel(heightmap.heights_m, float(heightmap.resolution_m), float(heightmap.origin_in_world[0]),
+                           float(heightmap.origin_in_world[1]), np.ascontiguousarray(xy[:, 0]),
+                           np.ascontiguousarray(xy[:, 1]), float(radius_m), float(sample_spacing_m))
+
+
+# =========================================================================== foothold map
+@dataclass(frozen=True, eq=False)
+class FootholdMap:
+    """The foothold features, costs and adjustment over the heightmap's grid points ``[iy, ix]``.
+
+    Attributes:
+        resting_m: foot-centre height resting at each grid point [m] (NaN near the border).
+        slope_rad, roughness_m, edge_m: the features (see the module docstring).
+        valid: usable footholds (within every limit and far enough from the border).
+        cost: extra cost [steps] of each foothold (``inf`` where invalid).
+        snap: flat index of the best valid foothold within the snap radius of each grid point
+            (``-1``: none); ``snap_cost``: that foothold's cost plus the snap-distance cost.
+    """
+
+    resting_m: np.ndarray
+    slope_rad: np.ndarray
+    roughness_m: np.ndarray
+    edge_m: np.ndarray
+    valid: np.ndarray
+    cost: np.ndarray
+    snap: np.ndarray
+    snap_cost: np.ndarray
+
+
+def _disc(radius_cells: float) -> tuple[np.ndarray, np.ndarray]:
+    n = int(math.floor(radius_cells + 1e-9))
+    o = np.arange(-n, n + 1)
+    dx, dy = np.meshgrid(o, o)
+    keep = dx * dx + dy * dy <= radius_cells * radius_cells + 1e-9
+    return dx[keep], dy[keep]
+
+
+def foothold_map(heightmap: Heightmap, config: FootholdConfig = FootholdConfig(), params: DogParameters = PARAMETERS) -> FootholdMap:
+    """Compute :class:`FootholdMap` over ``heightmap``'s grid (vectorised; ~0.1 s for 2.4 x 0.6 m
+    at 5 mm)."""
+    H = heightmap.heights_m
+    res = float(heightmap.resolution_m)
+    ny, nx = H.shape
+    X, Y = np.meshgrid(heightmap.x_m, heightmap.y_m)
+    # Resting surface (2 mm disc samples: the features need no finer; targets use 1 mm).
+    R = resting_heights(heightmap, np.stack([X.ravel(), Y.ravel()], axis=1), params.foot_radius_m,
+                        sample_spacing_m=0.002).reshape(ny, nx)
+    nan = np.isnan(R)
+    Rf = np.where(nan, np.nanmin(R) if not nan.all() else 0.0, R)
+    # Plane fit of R over a (2n+1)^2 window: slope and RMS residual.
+    n = max(1, int(round(config.foot_window_m / res)))
+    o = np.arange(-n, n + 1) * res
+    U, V = np.meshgrid(o, o)  # [j, i]: U along x (columns), V along y (rows)
+    count = float(U.size)
+    euu = float((U * U).mean())
+    mean = ndi.uniform_filter(Rf, 2 * n + 1, mode="nearest")
+    mean2 = ndi.uniform_filter(Rf * Rf, 2 * n + 1, mode="nearest")
+    gx = ndi.correlate(Rf, U / count, mode="nearest") / euu
+    gy = ndi.correlate(Rf, V / count, mode="nearest") / euu
+    slope = np.arctan(np.hypot(gx, gy))
+    rough = np.sqrt(np.maximum(mean2 - mean * mean - (gx * gx + gy * gy) * euu, 0.0))
+    # Edges: largest change of R within the edge radius.
+    ddx, ddy = _disc(config.edge_radius_m / res)
+    ne = int(np.abs(ddx).max()) if ddx.size else 0
+    foot = np.zeros((2 * ne + 1, 2 * ne + 1), dtype=bool)
+    foot[ddy + ne, ddx + ne] = True
+    edge = np.maximum(ndi.maximum_filter(Rf, footprint=foot, mode="nearest") - Rf,
+                      Rf - ndi.minimum_filter(Rf, footprint=foot, mode="nearest"))
+    # Border: every window must lie on the map (and the resting disc).
+    border = max(n, ne) + int(math.ceil(params.foot_radius_m / res))
+    inside = np.zeros((ny, nx), dtype=bool)
+    if ny > 2 * border and nx > 2 * border:
+        inside[border:ny - border, border:nx - border] = True
+    inside &= ~ndi.binary_dilation(nan, structure=foot) if nan.any() else True
+    valid = inside & (slope <= config.slope_limit_rad) & (rough <= config.roughness_limit_m) & (edge <= config.edge_limit_m)
+    cost = (config.slope_cost * (slope / config.slope_limit_rad) ** 2
+            + config.roughness_cost * (rough / config.roughness_limit_m) ** 2
+            + config.edge_cost * (edge / config.edge_limit_m) ** 2)
+    cost = np.where(valid, cost, np.inf)
+    # Foothold adjustment: the cheapest valid foothold within the snap radius (first in disc
+    # order on ties: deterministic).
+    sx, sy = _disc(config.snap_radius_m / res)
+    dist = np.hypot(sx, sy) * res
+    order = np.lexsort((np.arctan2(sy, sx), dist))  # nearest first
+    sx, sy, dist = sx[order], sy[order], dist[order]
+    pad = int(max(np.abs(sx).max(), np.abs(sy).max())) if sx.size else 0
+    padded = np.pad(cost, pad, constant_values=np.inf)
+    best = np.full((ny, nx), np.inf)
+    snap = np.full((ny, nx), -1, dtype=np.int64)
+    flat = np.arange(ny * nx).reshape(ny, nx)
+    padded_idx = np.pad(flat, pad, constant_values=-1)
+    scale = config.snap_distance_cost / config.snap_radius_m if config.snap_radius_m > 0 else 0.0
+    for ox_, oy_, d in zip(sx.tolist(), sy.tolist(), dist.tolist()):
+        c = padded[pad + oy_:pad + oy_ + ny, pad + ox_:pad + ox_ + nx] + scale * d
+        better = c < best
+        best = np.where(better, c, best)
+        snap = np.where(better, padded_idx[pad + oy_:pad + oy_ + ny, pad + ox_:pad + ox_ + nx], snap)
+    for a in (R, slope, rough, edge, valid, cost, snap, best):
+        a.setflags(write=False)
+    return FootholdMap(resting_m=R, slope_rad=slope, roughness_m=rough, edge_m=edge, valid=valid, cost=cost,
+                       snap=snap, snap_cost=best)
+
+
+# =========================================================================== stance geometry
+def stance_frames(stances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Stance frames of ``(..., 4, 3)`` stances: origin ``(..., 2)`` (the feet's x-y centroid)
+    and yaw ``(...)`` [rad] (hind feet's centroid -> front feet's)."""
+    s = np.asarray(stances, dtype=np.float64)
+    origin = s[..., :, :2].mean(axis=-2)
+    d = s[..., _FRONT, :2].mean(axis=-2) - s[..., _HIND, :2].mean(axis=-2)
+    return origin, np.arctan2(d[..., 1], d[..., 0])
+
+
+def _body_rotations(stances: np.ndarray) -> np.ndarray:
+    """``(..., 3, 3)`` nominal body orientations (appendix A.2): x from the hind feet's centroid to
+    the front feet's, y from the right feet's to the left feet's (its z halved to reduce roll),
+    orthonormalised."""
+    s = np.asarray(stances, dtype=np.float64)
+    x = s[..., _FRONT, :].mean(axis=-2) - s[..., _HIND, :].mean(axis=-2)
+    x = x / np.linalg.norm(x, axis=-1, keepdims=True)
+    y = s[..., _LEFT, :].mean(axis=-2) - s[..., _RIGHT, :].mean(axis=-2)
+    y = y * np.array([1.0, 1.0, 0.5])
+    y = y - np.sum(y * x, axis=-1, keepdims=True) * x
+    y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    z = np.cross(x, y)
+    return np.stack([x, y, z], axis=-1)
+
+
+@nb.njit(cache=True)
+def _rotation_into(s, out):  # pragma: no cover - compiled
+    """:func:`_body_rotations` of one stance ``s (4, 3)`` into ``out (3, 3)``."""
+    x0 = 0.5 * (s[0, 0] + s[1, 0] - s[2, 0] - s[3, 0])
+    x1 = 0.5 * (s[0, 1] + s[1, 1] - s[2, 1] - s[3, 1])
+    x2 = 0.5 * (s[0, 2] + s[1, 2] - s[2, 2] - s[3, 2])
+    n = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+    x0, x1, x2 = x0 / n, x1 / n, x2 / n
+    y0 = 0.5 * (s[0, 0] + s[2, 0] - s[1, 0] - s[3, 0])
+    y1 = 0.5 * (s[0, 1] + s[2, 1] - s[1, 1] - s[3, 1])
+    y2 = 0.25 * (s[0, 2] + s[2, 2] - s[1, 2] - s[3, 2])
+    d = y0 * x0 + y1 * x1 + y2 * x2
+    y0, y1, y2 = y0 - d * x0, y1 - d * x1, y2 - d * x2
+    n = math.sqrt(y0 * y0 + y1 * y1 + y2 * y2)
+    y0, y1, y2 = y0 / n, y1 / n, y2 / n
+    out[0, 0], out[1, 0], out[2, 0] = x0, x1, x2
+    out[0, 1], out[1, 1], out[2, 1] = y0, y1, y2
+    out[0, 2], out[1, 2], out[2, 2] = x1 * y2 - x2 * y1, x2 * y0 - x0 * y2, x0 * y1 - x1 * y0
+
+
+@nb.njit(cache=True)
+def _edge_dists(px, py, tri, sup, out):  # pragma: no cover - compiled
+    """Signed x-y distances (positive inside) of ``(px, py)`` to the edge lines of the triangle of
+    feet ``tri[sup[0..2]]`` into ``out (3,)``."""
+    ax, ay = tri[sup[0], 0], tri[sup[0], 1]
+    bx, by = tri[sup[1], 0], tri[sup[1], 1]
+    cx, cy = tri[sup[2], 0], tri[sup[2], 1]
+    orient = 1.0 if (bx - ax) * (cy - ay) - (by - ay) * (cx - ax) >= 0.0 else -1.0
+    for e in range(3):
+        if e == 0:
+            ux, uy, vx, vy = ax, ay, bx, by
+        elif e == 1:
+            ux, uy, vx, vy = bx, by, cx, cy
+        else:
+            ux, uy, vx, vy = cx, cy, ax, ay
+        ex, ey = vx - ux, vy - uy
+        length = max(math.sqrt(ex * ex + ey * ey), 1e-12)
+        out[e] = orient * (ex * (py - uy) - ey * (px - ux)) / length
+
+
+@nb.njit(cache=True)
+def _enter(p0x, p0y, p1x, p1y, tri, sup, margin, d0, d1):  # pragma: no cover - compiled
+    """First point on ``p0 -> p1`` inside the triangle by ``margin`` (``p1`` should be)."""
+    _edge_dists(p0x, p0y, tri, sup, d0)
+    _edge_dists(p1x, p1y, tri, sup, d1)
+    t = 0.0
+    for e in range(3):
+        if d0[e] < margin:
+            den = d1[e] - d0[e]
+            te = (margin - d0[e]) / den if den > 1e-15 else 1.0
+            t = max(t, te)
+    t = min(max(t, 0.0), 1.0)
+    return p0x + t * (p1x - p0x), p0y + t * (p1y - p0y)
+
+
+@nb.njit(cache=True)
+def _leave(p0x, p0y, p1x, p1y, tri, sup, margin, d0, d1):  # pragma: no cover - compiled
+    """Last point on ``p0 -> p1`` inside the triangle by ``margin`` (``p0`` should be)."""
+    _edge_dists(p0x, p0y, tri, sup, d0)
+    _edge_dists(p1x, p1y, tri, sup, d1)
+    t = 1.0
+    for e in range(3):
+        if d1[e] < margin:
+            den = d0[e] - d1[e]
+            te = (d0[e] - margin) / den if den > 1e-15 else 0.0
+            t = min(t, te)
+    t = min(max(t, 0.0), 1.0)
+    return p0x + t * (p1x - p0x), p0y + t * (p1y - p0y)
+
+
+@nb.njit(cache=True)
+def _step_poses(s, leg, nxt, targets, support, roles, weights, margin, height, pos, rot, feet):  # pragma: no cover - compiled
+    """Nominal body poses of a step (see :func:`nominal_body_poses`) for ``K`` targets: row 0 is
+    lift-off, rows ``1 + 3k + (0, 1, 2)`` touchdown, rest and the next step's lift-off of target
+    ``k``. Fills ``pos (1 + 3K, 3)``, ``rot (1 + 3K, 3, 3)`` and ``feet (1 + 3K, 4, 3)``."""
+    d0 = np.empty(3)
+    d1 = np.empty(3)
+    sup = support[leg]
+    sup2 = support[nxt]
+    cx = 0.25 * (s[0, 0] + s[1, 0] + s[2, 0] + s[3, 0])
+    cy = 0.25 * (s[0, 1] + s[1, 1] + s[2, 1] + s[3, 1])
+    cz = 0.25 * (s[0, 2] + s[1, 2] + s[2, 2] + s[3, 2])
+    ro = roles[leg]
+    ro2 = roles[nxt]
+    tx = weights[0] * s[ro[0], 0] + weights[1] * s[ro[1], 0] + weights[2] * s[ro[2], 0]
+    ty = weights[0] * s[ro[0], 1] + weights[1] * s[ro[1], 1] + weights[2] * s[ro[2], 1]
+    b1x, b1y = _enter(cx, cy, tx, ty, s, sup, margin, d0, d1)
+    pos[0, 0], pos[0, 1], pos[0, 2] = b1x, b1y, cz + height
+    _rotation_into(s, rot[0])
+    feet[0] = s
+    after = np.empty((4, 3))
+    for k in range(targets.shape[0]):
+        after[:] = s
+        after[leg, 0], after[leg, 1], after[leg, 2] = targets[k, 0], targets[k, 1], targets[k, 2]
+        ax = 0.25 * (after[0, 0] + after[1, 0] + after[2, 0] + after[3, 0])
+        ay = 0.25 * (after[0, 1] + after[1, 1] + after[2, 1] + after[3, 1])
+        az = 0.25 * (after[0, 2] + after[1, 2] + after[2, 2] + after[3, 2]) + height
+        nx_ = weights[0] * after[ro2[0], 0] + weights[1] * after[ro2[1], 0] + weights[2] * after[ro2[2], 0]
+        ny_ = weights[0] * after[ro2[0], 1] + weights[1] * after[ro2[1], 1] + weights[2] * after[ro2[2], 1]
+        b2x, b2y = _leave(b1x, b1y, nx_, ny_, s, sup, margin, d0, d1)
+        bnx, bny = _enter(ax, ay, nx_, ny_, after, sup2, margin, d0, d1)
+        r = 1 + 3 * k
+        _rotation_into(after, rot[r])
+        rot[r + 1] = rot[r]
+        rot[r + 2] = rot[r]
+        pos[r, 0], pos[r, 1], pos[r, 2] = b2x, b2y, az
+        pos[r + 1, 0], pos[r + 1, 1], pos[r + 1, 2] = ax, ay, az
+        pos[r + 2, 0], pos[r + 2, 1], pos[r + 2, 2] = bnx, bny, az
+        feet[r] = after
+        feet[r + 1] = after
+        feet[r + 2] = after
+
+
+#: The poses :func:`nominal_body_poses` returns, in the order of the rows of one target.
+POSE_NAMES = ("touchdown", "rest", "next_lift_off")
+_UNDERSIDE = np.array([(u, v) for u in np.linspace(-1.0, 1.0, 9) for v in np.linspace(-1.0, 1.0, 5)])
+
+
+def nominal_body_poses(stance: Any, leg: int, targets: Any, config: FootholdConfig = FootholdConfig()) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The nominal body poses at which a step's reachability is tested (appendix A.2).
+
+    ``lift_off``: the stance before the step, the body at B1' -- the first point on the way from
+    the feet's centroid to B1 (the support feet's average weighted by ``body_target_weights``)
+    that is inside the support triangle by ``body_support_margin_m``. ``touchdown``: the stance
+    after the step, the body at B2' -- the last point on the way from B1' to the next step's B1
+    (from the stance after this one) that is still inside the
+    current support triangle by the margin. ``rest``: the stance after the step, the body over its
+    centroid. ``next_lift_off``: the next step's lift-off from the stance after this one (checked
+    one step early, so a foothold that would leave the next leg stuck is never taken). Body height:
+    ``nominal_body_height_m`` above the mean foot-centre height; orientation: appendix A.2's.
+
+    Args:
+        stance: ``(4, 3)`` the stance before the step; leg: the flight leg; targets: ``(K, 3)``.
+
+    Returns:
+        ``{"lift_off": (position (3,), rotation (3, 3)), name: (positions (K, 3), rotations
+        (K, 3, 3)) for name in POSE_NAMES}``.
+    """
+    s = np.ascontiguousarray(np.asarray(stance, dtype=np.float64))
+    t = np.ascontiguousarray(np.asarray(targets, dtype=np.float64).reshape(-1, 3))
+    pos, rot, _ = _all_poses(s, int(leg), t, config)
+    out = {"lift_off": (pos[0], rot[0])}
+    for i, name in enumerate(POSE_NAMES):
+        out[name] = (pos[1 + i::3], rot[1 + i::3])
+    return out
+
+
+def _all_poses(s: np.ndarray, leg: int, t: np.ndarray, config: FootholdConfig):
+    gait = config.safety.gait_order
+    nxt = gait[(gait.index(leg) + 1) % 4]
+    n = 1 + 3 * t.shape[0]
+    pos = np.empty((n, 3))
+    rot = np.empty((n, 3, 3))
+    feet = np.empty((n, 4, 3))
+    w = np.asarray(config.body_target_weights, dtype=np.float64)
+    _step_poses(s, leg, nxt, t, _SUPPORT, _ROLES, w / w.sum(), float(config.body_support_margin_m),
+                float(config.nominal_body_height_m), pos, rot, feet)
+    return pos, rot, feet
+
+
+def standing_stance(heightmap: Heightmap, xy_in_world: Any, *, yaw_rad: float = 0.0,
+                    half_length_m: float = 0.0667, half_width_m: float = 0.0735,
+                    params: DogParameters = PARAMETERS) -> np.ndarray:
+    """A standing start stance ``(4, 3)``: the standing footprint (``±half_length_m``,
+    ``±half_width_m``; the standing pose's feet by default) around ``xy_in_world`` turned by
+    ``yaw_rad``, each foot sphere resting on the terrain.
+
+    Raises:
+        InvalidInputError: (``xy_in_world``) a foot off the map.
+    """
+    xy = np.asarray(xy_in_world, dtype=np.float64)
+    if xy.shape != (2,) or not np.all(np.isfinite(xy)):
+        raise InvalidInputError("xy_in_world", "must be 2 finite numbers [m]", xy.shape)
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    local = _LEG_SIGNS * np.array([half_length_m, half_width_m])
+    feet = xy + local @ np.array([[c, s], [-s, c]])
+    z = resting_heights(heightmap, feet, params.foot_radius_m)
+    if np.any(np.isnan(z)):
+        raise InvalidInputError("xy_in_world", "the standing feet must lie on the terrain", xy.tolist())
+    return np.column_stack([feet, z])
+
+
+# =========================================================================== the model
+class LittleDogFootstepModel:
+    """The LittleDog footstep domain for :func:`planners.footstep.plan_footsteps` (thesis §3.4.1).
+
+    Args:
+        heightmap: the terrain (the controllers' known map).
+        goal_xy: ``(2,)`` goal of the feet's centroid [m]; goal_radius_m: its radius [m].
+        config: :class:`FootholdConfig`; params: the robot's parameter table.
+        step_cost: the planner's step cost (the heuristic is in these units); 1.0.
+    """
+
+    gait_order: tuple[int, ...] = GAIT_ORDER
+
+    def __init__(self, heightmap: Heightmap, goal_xy: Any, *, goal_radius_m: float = 0.05,
+                 config: FootholdConfig = FootholdConfig(), params: DogParameters = PARAMETERS,
+                 step_cost: float = 1.0) -> None:
+        if not isinstance(heightmap, Heightmap):
+            raise InvalidInputError("heightmap", "must be a Heightmap", type(heightmap).__name__)
+        if not isinstance(config, FootholdConfig):
+            raise InvalidInputError("config", "must be a FootholdConfig", type(config).__name__)
+        goal = np.asarray(goal_xy, dtype=np.float64)
+        if goal.shape != (2,) or not np.all(np.isfinite(goal)):
+            raise InvalidInputError("goal_xy", "must be 2 finite numbers [m]", goal.shape)
+        _positive("goal_radius_m", goal_radius_m)
+        _positive("step_cost", step_cost)
+        self.heightmap = heightmap
+        self.goal_xy = goal
+        self.goal_radius_m = float(goal_radius_m)
+        self.config = config
+        self.params = params
+        self.step_cost = float(step_cost)
+        self.map = foothold_map(heightmap, config, params)
+        self._displacements = config.displacements()
+        self._advance_per_step_m = config.max_stride_m / 4.0
+        self._z_cache = np.full(heightmap.shape, np.nan)  # exact resting heights of grid points, filled on use
+        self._x0, self._y0 = heightmap.origin_in_world
+        self._res = float(heightmap.resolution_m)
+        self._hips = np.array([[sx * params.hip_roll_x_m, sy * params.hip_roll_y_m, 0.0] for sx, sy in _LEG_SIGNS])
+        self._xs = heightmap.x_m
+        self._ys = heightmap.y_m
+        # compile (or load from numba's cache) the pose kernel now, not inside the first plan
+        dummy = np.column_stack([_LEG_SIGNS * np.array([0.0667, 0.0735]), np.zeros(4)])
+        _all_poses(dummy, 0, dummy[:1].copy(), config)
+
+    # ------------------------------------------------------------------ protocol
+    def at_goal(self, stance: np.ndarray) -> bool:
+        c = np.asarray(stance, dtype=np.float64)[:, :2].mean(axis=0)
+        return bool(np.hypot(*(c - self.goal_xy)) <= self.goal_radius_m)
+
+    def heuristic(self, stance: np.ndarray) -> float:
+        """Remaining x-y distance of the feet's centroid to the goal circle over the longest body
+        advance per step (``max_stride_m / 4``: each foot moves once in four steps), in steps."""
+        return float(self.heuristics(np.asarray(stance, dtype=np.float64)[None])[0])
+
+    def heuristics(self, stances: np.ndarray) -> np.ndarray:
+        c = np.asarray(stances, dtype=np.float64)[..., :, :2].mean(axis=-2)
+        d = np.maximum(np.hypot(c[..., 0] - self.goal_xy[0], c[..., 1] - self.goal_xy[1]) - self.goal_radius_m, 0.0)
+        return self.step_cost * d / self._advance_per_step_m
+
+    def candidates(self, stance: np.ndarray, leg: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Targets ``(K, 3)``, extra costs ``(K,)`` and validity ``(K,)`` of leg ``leg``'s next
+        footholds from ``stance``; the last candidate is the step in place."""
+        targets, costs, valid, _ = self._evaluate(np.asarray(stance, dtype=np.float64), int(leg))
+        return targets, costs, valid
+
+    # ------------------------------------------------------------------ details
+    def explain(self, stance: Any, leg: int) -> dict[str, np.ndarray]:
+        """Per-candidate checks (``foothold``, ``separation``, ``safety``, ``ik``, ``valid``) and
+        ``targets``, ``costs``: what :meth:`candidates` decided and why."""
+        targets, costs, valid, checks = self._evaluate(np.asarray(stance, dtype=np.float64), int(leg))
+        return {"targets": targets, "costs": costs, "valid": valid, **checks}
+
+    def foothold_at(self, xy_in_world: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``(valid, cost)`` of the foothold map at the grid points nearest to ``(K, 2)`` points."""
+        xy = np.asarray(xy_in_world, dtype=np.float64).reshape(-1, 2)
+        ix = np.rint((xy[:, 0] - self._x0) / self._res).astype(np.int64)
+        iy = np.rint((xy[:, 1] - self._y0) / self._res).astype(np.int64)
+        ny, nx = self.map.valid.shape
+        on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        ixc, iyc = np.clip(ix, 0, nx - 1), np.clip(iy, 0, ny - 1)
+        return on & self.map.valid[iyc, ixc], np.where(on, self.map.cost[iyc, ixc], np.inf)
+
+    def step_reachable(self, stance: Any, leg: int, target: Any, *, look_ahead: bool = False) -> bool:
+        """Whether all four legs reach their feet at the step's lift-off, touchdown and rest body
+        poses (and, with ``look_ahead``, the next step's lift-off): the IK part of
+        :meth:`candidates` for one step from any (e.g. measured) stance, for a safety monitor."""
+        s = np.ascontiguousarray(np.asarray(stance, dtype=np.float64))
+        t = np.ascontiguousarray(np.asarray(target, dtype=np.float64).reshape(1, 3))
+        if s.shape != (4, 3) or not (np.all(np.isfinite(s)) and np.all(np.isfinite(t))):
+            raise InvalidInputError("stance", "must be 4 finite foot positions (4, 3) and a finite target (3,)",
+                                    s.shape)
+        if isinstance(leg, bool) or not isinstance(leg, (int, np.integer)) or not 0 <= int(leg) < 4:
+            raise InvalidInputError("leg", "must be a leg index 0-3", leg)
+        pos, rot, feet = _all_poses(s, int(leg), t, self.config)
+        reach = self._reachable(pos, rot, feet)
+        return bool(reach.all() if look_ahead else reach[:3].all())
+
+    def _reachable(self, pos: np.ndarray, rot: np.ndarray, feet: np.ndarray) -> np.ndarray:
+        """``(N,)``: all four legs reach their feet at the body poses, also with every foot pushed
+        ``reach_margin_m`` farther from its hip (one :func:`stance_ik` call for both)."""
+        margin = self.config.reach_margin_m
+        if margin <= 0.0:
+            return stance_ik(pos, rot, feet, self.params).all_reachable
+        n = pos.shape[0]
+        in_body = np.einsum("nji,nkj->nki", rot, feet - pos[:, None, :])
+        out = in_body - self._hips
+        out = in_body + margin * out / np.linalg.norm(out, axis=-1, keepdims=True)
+        zeros = np.zeros((n, 3))
+        eye = np.broadcast_to(np.eye(3), (n, 3, 3))
+        r = stance_ik(np.concatenate([pos, zeros]), np.concatenate([rot, eye]), np.concatenate([feet, out]),
+                      self.params).all_reachable
+        return r[:n] & r[n:]
+
+    def _step_over_ok(self, liftoff: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """``(K,)``: the terrain between lift-off and each target (sampled every 5 mm along the
+        x-y segment) rises at most ``max_step_over_m`` above the higher of the two foot centres'
+        ground (the flight foot has to swing over it, appendix A.2's convex hull)."""
+        r = self.params.foot_radius_m
+        u = np.linspace(0.0, 1.0, 1 + int(math.ceil(0.3 / 0.005)))
+        xy = liftoff[None, None, :2] + u[None, :, None] * (targets[:, None, :2] - liftoff[None, None, :2])
+        h = self.heightmap.height_at(xy, outside=np.inf)
+        top = np.maximum(liftoff[2], targets[:, 2]) - r
+        return np.max(h, axis=1) - top <= self.config.max_step_over_m
+
+    def _body_clear(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
+        """``(N,)``: the body box's underside at the nominal poses clears the highest terrain under
+        its footprint (a 9 x 5 grid) by ``min_body_clearance_m``."""
+        length, width, height = self.params.body_size_m
+        g = _UNDERSIDE * np.array([0.5 * length, 0.5 * width])
+        xy = pos[:, None, :2] + np.einsum("nij,kj->nki", rot[:, :2, :2], g)
+        h = self.heightmap.height_at(xy, outside=-np.inf)
+        return pos[:, 2] - 0.5 * height - np.max(h, axis=1) >= self.config.min_body_clearance_m
+
+    def _evaluate(self, s: np.ndarray, leg: int):
+        cfg = self.config
+        origin, yaw = stance_frames(s)
+        c, sn = math.cos(float(yaw)), math.sin(float(yaw))
+        local = _LEG_SIGNS[leg] * np.array([cfg.nominal_half_length_m, cfg.nominal_half_width_m]) + self._displacements
+        px = origin[0] + c * local[:, 0] - sn * local[:, 1]
+        py = origin[1] + sn * local[:, 0] + c * local[:, 1]
+        ny, nx = self.map.valid.shape
+        ix = np.rint((px - self._x0) / self._res).astype(np.int64)
+        iy = np.rint((py - self._y0) / self._res).astype(np.int64)
+        on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        snapped = np.where(on, self.map.snap[np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1)], -1)
+        snap_cost = np.where(snapped >= 0, self.map.snap_cost[np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1)], np.inf)
+        # distinct footholds, in displacement order (the first displacement reaching each keeps
+        # its snap cost)
+        ok = np.flatnonzero(snapped >= 0)
+        _, first = np.unique(snapped[ok], return_index=True)
+        pick = ok[np.sort(first)]
+        cells = snapped[pick]
+        tx = self._xs[cells % nx]
+        ty = self._ys[cells // nx]
+        txy = np.column_stack([tx, ty])
+        tz = self._z_cache.flat[cells]
+        todo = np.isnan(tz)
+        if todo.any():
+            tz[todo] = resting_heights(self.heightmap, txy[todo], self.params.foot_radius_m)
+            self._z_cache.flat[cells[todo]] = tz[todo]
+        targets = np.vstack([np.column_stack([txy, tz]), s[leg][None]])
+        costs = np.concatenate([snap_cost[pick], [0.0]])
+        k = targets.shape[0]
+        foothold = np.concatenate([np.isfinite(tz), [True]])
+        others = np.array([j for j in range(4) if j != leg])
+        sep = np.hypot(targets[:, None, 0] - s[others, 0][None], targets[:, None, 1] - s[others, 1][None]).min(axis=1)
+        separation = sep >= cfg.min_foot_separation_m
+        separation[-1] = True
+        safe_targets = np.where(foothold[:, None], targets, s[leg][None])
+        safety = check_steps(s, leg, safe_targets, cfg.safety)["safe"]
+        step_over = np.ones(k, dtype=bool)
+        if cfg.max_step_over_m is not None:
+            step_over = self._step_over_ok(s[leg], targets) | ~foothold
+        ik = np.ones(k, dtype=bool)
+        clear = np.ones(k, dtype=bool)
+        if cfg.check_ik or cfg.min_body_clearance_m is not None:
+            cand = np.flatnonzero(foothold & separation & safety & step_over)
+            ik[:] = False
+            clear[:] = False
+            if cand.size:
+                pos, rot, feet = _all_poses(s, leg, np.ascontiguousarray(targets[cand]), cfg)
+                reach = self._reachable(pos, rot, feet) if cfg.check_ik else np.ones(pos.shape[0], dtype=bool)
+                if reach[0]:
+                    ik[cand] = reach[1:].reshape(-1, 3).all(axis=1)
+                if cfg.min_body_clearance_m is None:
+                    clear[cand] = True
+                else:
+                    ok = self._body_clear(pos, rot)
+                    # the current pose (lift-off) is where the robot is: only the poses it moves to count
+                    clear[cand] = ok[1:].reshape(-1, 3)[:, :2].all(axis=1)
+        valid = foothold & separation & safety & step_over & ik & clear
+        if cfg.heading_cost > 0.0:
+            after = np.repeat(s[None], k, axis=0)
+            after[:, leg] = targets
+            c_after, yaw_after = stance_frames(after)
+            to_goal = self.goal_xy - c_after
+            dist = np.hypot(to_goal[:, 0], to_goal[:, 1])
+            off = np.abs(np.angle(np.exp(1j * (yaw_after - np.arctan2(to_goal[:, 1], to_goal[:, 0])))))
+            costs = costs + cfg.heading_cost * off * np.minimum(1.0, dist / _HEADING_FADE_M)
+        costs = np.where(valid, costs, np.inf)
+        checks = {"foothold": foothold, "separation": separation, "safety": safety, "step_over": step_over,
+                  "ik": ik, "body_clearance": clear}
+        return targets, costs, valid, checks
+
+
+def plan_crossing(heightmap: Heightmap, start_stance: Any, goal_xy: Any, *, goal_radius_m: float = 0.05,
+                  first_leg: int | tuple[int, ...] | None = None, foothold_config: FootholdConfig = FootholdConfig(),
+                  planner_config: FootstepPlannerConfig = FootstepPlannerConfig(),
+                  model: LittleDogFootstepModel | None = None) -> FootstepPlan:
+    """Plan footsteps from ``start_stance`` until the feet's centroid is within ``goal_radius_m``
+    of ``goal_xy`` (thesis §3.4.1).
+
+    Args:
+        first_leg: the first flight leg (default ``GAIT_ORDER[0]``, FL), or a tuple of legs to
+            start from at once (e.g. ``GAIT_ORDER`` for a replan whose next leg may be stuck).
+        model: a prebuilt model of the same terrain and goal (skips the foothold map's
+            precomputation when replanning; ``foothold_config`` and ``goal_*`` are then ignored).
+
+    Returns:
+        The :class:`~planners.footstep.FootstepPlan` (``status`` says why when none was found).
+    """
+    if model is None:
+        model = LittleDogFootstepModel(heightmap, goal_xy, goal_radius_m=goal_radius_m, config=foothold_config,
+                                       step_cost=planner_config.step_cost)
+    legs = (GAIT_ORDER[0],) if first_leg is None else (first_leg,) if not isinstance(first_leg, (tuple, list)) \
+        else tuple(first_leg)
+    if not legs or any(isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 0 <= int(v) < 4 for v in legs):
+        raise InvalidInputError("first_leg", "must be a leg index 0-3 or a tuple of them", first_leg)
+    start = np.asarray(start_stance, dtype=np.float64)
+    if start.shape != (4, 3) or not np.all(np.isfinite(start)):
+        raise InvalidInputError("start_stance", "must be 4 finite foot positions (4, 3) [m]", start.shape)
+    return plan_footsteps(model, start, int(legs[0]) if len(legs) == 1 else tuple(int(v) for v in legs),
+                          planner_config)

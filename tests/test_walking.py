@@ -1,0 +1,93 @@
+"""Crossing a terrain: sequential execution with replanning (thesis §3.4.1; issue 6 §4, §6).
+
+Short DIRECT crossings on flat ground, the CLI contract (JSON fields, exit codes 2 and 3), the
+trace and the fig. 1.6 picture, determinism with the walking disturbances on.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from stack.cli.main import main
+
+
+def run(capsys, *argv: str) -> tuple[int, str, str]:
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+FIELDS = {"reached", "sim_time_s", "planner_invocations", "planning_time_s", "steps", "falls", "speed_cm_s"}
+
+
+def test_flat_crossing_reaches_the_goal_and_draws_fig_1_6(capsys, tmp_path):
+    trace = tmp_path / "cross.npz"
+    code, out, err = run(capsys, "dog", "cross", "flat", "--start", 0.3, 0.305, 0, "--goal", 0.7, 0.305,
+                         "--no-disturbances", "--json", "--trace", trace)
+    assert err == "" and code == 0, err
+    r = json.loads(out)
+    assert FIELDS <= set(r)
+    assert r["reached"] is True and r["falls"] == 0 and r["status"] == "reached"
+    assert r["planner_invocations"] == 1  # no disturbance: one plan is enough (thesis §3.4.1)
+    assert r["final_distance_m"] <= 0.05
+    assert r["speed_cm_s"] == pytest.approx(40.0 / r["sim_time_s"], rel=1e-3)
+    assert r["steps"] >= 8 and 0 < r["planning_time_s"] < r["sim_time_s"]
+
+    from stack.walk.trace import load_crossing_trace
+
+    t = load_crossing_trace(trace)
+    assert t.num_steps == r["steps"] and t.num_plans == 1
+    assert np.all(np.diff(t.tick_time_s) > 0)
+    # the body ends within the goal radius, and the legs followed the gait sequence
+    assert np.linalg.norm(t.body_position_in_world_m[-1, :2] - [0.7, 0.305]) <= 0.05
+    from stack.walk.stance import GAIT_ORDER
+
+    legs = list(t.step_leg)
+    k = GAIT_ORDER.index(legs[0])
+    assert legs == [GAIT_ORDER[(k + i) % 4] for i in range(len(legs))]
+    png = tmp_path / "cross.png"
+    code, out, _ = run(capsys, "dog", "show", trace, "--out", png)
+    assert code == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_same_seed_same_crossing_with_disturbances(capsys):
+    argv = ("dog", "cross", "flat", "--start", 0.3, 0.305, 0, "--goal", 0.55, 0.305, "--seed", 3, "--json")
+    runs = []
+    for _ in range(2):
+        code, out, _ = run(capsys, *argv)
+        r = json.loads(out)
+        for key in ("planning_time_s", "execution_wall_s", "realtime_factor", "wall_s"):
+            r.pop(key)
+        runs.append(r)
+    assert runs[0] == runs[1]
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["dog", "cross", "no_such_terrain", "--start", "0.3", "0.3", "0", "--goal", "1", "0.3"], "unknown terrain"),
+    (["dog", "cross", "flat", "--start", "0.3", "0.3", "0", "--goal", "9", "0.3"], "goal"),
+    (["dog", "cross", "flat", "--start", "-5", "0.3", "0", "--goal", "1", "0.3"], "start"),
+    (["dog", "cross", "flat", "--start", "0.3", "x", "0", "--goal", "1", "0.3"], "--start"),
+    (["dog", "cross", "flat", "--start", "0.3", "0.3", "0", "--goal", "1", "0.3", "--goal-radius", "0"], "--goal-radius"),
+    (["dog", "cross", "flat", "--start", "0.3", "0.3", "0", "--goal", "1", "0.3", "--seed", "-1"], "--seed"),
+    (["dog", "show", "missing.npz", "--out", "x.png"], "missing.npz"),
+])
+def test_bad_input_is_one_line_exit_2(capsys, argv, needle):
+    code, out, err = run(capsys, *argv)
+    assert code == 2 and out == ""
+    assert needle in err and err.strip().count("\n") == 0 and "Traceback" not in err
+
+
+def test_no_plan_from_the_start_is_exit_3_with_the_same_json(capsys, tmp_path):
+    from stack.terrain.heightmap import heightmap_from_arrays, save_heightmap
+
+    h = np.zeros((61, 121))
+    h[:, 60:66] = 0.4  # a 40 cm wall across the board: no foothold sequence crosses it
+    path = save_heightmap(heightmap_from_arrays(h, 0.01, (0.0, 0.0), name="wall"), tmp_path / "wall.npz")
+    code, out, err = run(capsys, "dog", "cross", path, "--start", 0.3, 0.3, 0, "--goal", 1.0, 0.3, "--json")
+    assert code == 3, err
+    r = json.loads(out)
+    assert FIELDS <= set(r) and r["reached"] is False and r["status"] == "no_plan"
+    assert r["planner_invocations"] == 1 and r["steps"] == 0 and r["sim_time_s"] == 0.0
