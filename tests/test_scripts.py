@@ -101,3 +101,20 @@ def test_render_dog_stand(tmp_path):
 
 def test_bench_terrain_queries():
     assert "grid_sphere" in run_script("bench_terrain.py", "--only", "queries", "--repeats", "1")
+
+
+def test_exp_dog_crossings_quick(tmp_path):
+    """Issue 6 §7: the crossing experiment's --quick mode (one 0.4 m flat crossing) end to end."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "scripts" / "exp_dog_crossings.py"), "--quick", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    data = json.loads((tmp_path / "dog_crossings.json").read_text())
+    row = data["crossings"][0]
+    assert row["terrain"] == "flat" and row["reached"] is True and row["planner_invocations"] == 1
+    assert (tmp_path / "fig1_6_crossing.png").read_bytes()[:4] == b"\x89PNG"

@@ -34,6 +34,7 @@ __all__ = [
     "OUTCOME_UNREACHABLE",
     "OUTCOME_FALL",
     "OUTCOME_TIMEOUT",
+    "OUTCOME_NO_TOUCHDOWN",
 ]
 
 #: Body origin above the terrain while walking [m]: the footstep planner's nominal body height
@@ -44,6 +45,7 @@ OUTCOME_DONE = "done"
 OUTCOME_UNREACHABLE = "unreachable"
 OUTCOME_FALL = "fall"
 OUTCOME_TIMEOUT = "timeout"
+OUTCOME_NO_TOUCHDOWN = "no_touchdown"
 
 
 def measured_stance(state: QuadrupedState, params: DogParameters = PARAMETERS) -> np.ndarray:
@@ -63,8 +65,10 @@ class ExecutorConfig:
         flight_controller_gain: its integral gain per tick; 0.05.
         bumpers: use the virtual bumpers and reachability forces (appendix E); True.
         touchdown_extra_s: after the planned flight, keep pressing the flight foot down (1 mm per
-            tick, at most this long) until it reports contact [s]; 0.1.
-        touchdown_push_m: how far below its target the flight foot may be commanded then [m]; 0.01.
+            tick, at most this long) until it reports contact [s]; 0.3. A foot that still has no
+            contact ends the step as ``"no_touchdown"`` (the crossing replans: the next step
+            would lift a foot with only two others on the ground).
+        touchdown_push_m: how far below its target the flight foot may be commanded then [m]; 0.03.
         max_step_time_s: a step that takes longer (the slow-down) is ended [s]; 6.
         body_targets: appendix A's body targets (``docs/step_execution.md``), with the body
             ``WALKING_BODY_HEIGHT_M`` = 0.1457 m above the terrain: the footstep planner's nominal
@@ -78,8 +82,8 @@ class ExecutorConfig:
     flight_controller: bool = True
     flight_controller_gain: float = 0.05
     bumpers: bool = True
-    touchdown_extra_s: float = 0.1
-    touchdown_push_m: float = 0.01
+    touchdown_extra_s: float = 0.3
+    touchdown_push_m: float = 0.03
     max_step_time_s: float = 6.0
     body_targets: BodyTargetConfig = field(default_factory=lambda: BodyTargetConfig(nominal_body_height_m=WALKING_BODY_HEIGHT_M))
     timing: StepTimingConfig = field(default_factory=lambda: StepTimingConfig(max_body_speed_m_s=0.15, max_foot_speed_m_s=0.5))
@@ -170,6 +174,8 @@ class StepExecutor:
         if self.flight_controller is not None:
             self.flight_controller.reset()
         extra_ticks = 0
+        wait_ticks = 0
+        press = np.zeros(4)  # [m] how far each support foot is pressed below its foothold
         max_extra = int(round(self.config.touchdown_extra_s / dt))
         limit_s = self.config.max_step_time_s + traj.duration_s / rate_scale
         while True:
@@ -181,6 +187,9 @@ class StepExecutor:
             if tau >= traj.duration_s and extra_ticks > 0:
                 feet_des = feet_des.copy()
                 feet_des[leg, 2] -= min(self.config.touchdown_push_m, 0.001 * extra_ticks)
+            if press.any():
+                feet_des = feet_des.copy()
+                feet_des[:, 2] -= press
             body_des = BodyPose(position_in_world=cmd.body_position_in_world, quaternion_xyzw=cmd.body_quaternion_xyzw)
             q, body_cmd, flight_world, flight_body_cmd = self._command(body_des, feet_des, leg, in_flight,
                                                                        traj.flight_fraction(tt) if in_flight else 0.0)
@@ -195,6 +204,19 @@ class StepExecutor:
                 self.control_time_s += time.perf_counter() - c0
                 break
             rate = 1.0
+            contacts = state.foot_contacts
+            if contacts is not None:
+                # a support foot without contact is pressed down (1 mm per tick, at most
+                # touchdown_push_m); the flight foot is not lifted until all three support feet
+                # are down (at most touchdown_extra_s of waiting)
+                support = np.ones(4, dtype=bool)
+                support[leg] = False
+                missing = support & ~contacts.astype(bool)
+                press = np.where(missing, np.minimum(press + 0.001, self.config.touchdown_push_m), press)
+                if (not in_flight and missing.any() and tau + dt * rate_scale >= traj.stance_duration_s
+                        and wait_ticks < max_extra):
+                    rate = 0.0
+                    wait_ticks += 1
             if in_flight:
                 foot = measured_stance(state, self.params)[leg]
                 rate = float(traj.flight_slowdown_rate(foot, tt))
@@ -204,7 +226,10 @@ class StepExecutor:
             self.control_time_s += time.perf_counter() - c0
             if tau >= traj.duration_s:
                 contacts = state.foot_contacts
-                if contacts is None or bool(contacts[leg]) or extra_ticks >= max_extra:
+                if contacts is None or bool(contacts[leg]):
+                    break
+                if extra_ticks >= max_extra:
+                    outcome = OUTCOME_NO_TOUCHDOWN
                     break
                 extra_ticks += 1
             if state.time_s - t0 > limit_s:

@@ -81,6 +81,7 @@ _ROLES = np.array([support_roles(i) for i in range(4)])  # (4, 3): single, actio
 _HEADING_FADE_M = 0.1
 #: leg -> (front/hind sign, left/right sign) of its nominal position in the stance frame
 _LEG_SIGNS = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
+_LATERAL_SCALE_M = 0.03  # the lateral offset at which lateral_cost is paid in full
 
 
 def _positive(name: str, value: Any, *, allow_zero: bool = False) -> None:
@@ -153,6 +154,10 @@ class FootholdConfig:
         min_foot_separation_m: smallest x-y distance between a foothold and the other feet;
             0.05 (two foot spheres plus the lower legs' capsules).
         check_ik: test reachability (switch off only to measure its effect).
+        lateral_cost: *our addition*: extra cost [steps] of a foothold 3 cm sideways off the leg's
+            nominal line in the stance frame (grows with the square); 0.3. Without it the stance
+            sheared step by step (lateral offsets + snapping) until, after a slip, no step from it
+            was safe and reachable.
         max_step_over_m: *our addition*: the terrain between lift-off and touch-down may rise at
             most this above the higher foothold's ground [m]: the flight foot swings over it; 0.05
             (the leg's reach above the feet at walking height; ``None``: off). Without it the
@@ -187,6 +192,7 @@ class FootholdConfig:
     reach_margin_m: float = 0.0
     min_foot_separation_m: float = 0.05
     check_ik: bool = True
+    lateral_cost: float = 0.3
     max_step_over_m: float | None = 0.05
     min_body_clearance_m: float | None = 0.005
     safety: SafetyConfig = SafetyConfig()
@@ -747,6 +753,12 @@ class LittleDogFootstepModel:
             self._z_cache.flat[cells[todo]] = tz[todo]
         targets = np.vstack([np.column_stack([txy, tz]), s[leg][None]])
         costs = np.concatenate([snap_cost[pick], [0.0]])
+        if cfg.lateral_cost > 0.0:
+            # keep the footprint's width: sideways distance of the foothold from the leg's nominal
+            # line in the stance frame (the step in place pays for where the foot already is)
+            lateral = -sn * (targets[:, 0] - origin[0]) + c * (targets[:, 1] - origin[1])
+            dev = np.abs(lateral - _LEG_SIGNS[leg][1] * cfg.nominal_half_width_m) / _LATERAL_SCALE_M
+            costs = costs + cfg.lateral_cost * dev * dev
         k = targets.shape[0]
         foothold = np.concatenate([np.isfinite(tz), [True]])
         others = np.array([j for j in range(4) if j != leg])
