@@ -21,7 +21,7 @@ import numpy as np
 
 from planners.footstep import FootstepPlan, FootstepPlannerConfig, plan_footsteps
 from stack.dog.backend import QuadrupedBackend
-from stack.errors import InvalidInputError
+from stack.errors import InvalidInputError, StackError
 from stack.terrain.heightmap import Heightmap
 from stack.walk.executor import (
     OUTCOME_DONE,
@@ -262,7 +262,11 @@ def cross_terrain(
             break
         stance = measured_stance(state, params)
         step = source.next_step(stance, expected_leg)
-        reason = pending_reason if step is None else _unsafe_reason(stance, step, config, monitor, executor)
+        traj = None
+        if step is None:
+            reason = pending_reason
+        else:
+            reason, traj = _unsafe_reason(stance, step, config, monitor, executor)
         if step is None or reason:
             if reason and step is not None:
                 source.rejected(step)
@@ -299,8 +303,10 @@ def cross_terrain(
             if step is None:
                 status = "stuck"
                 break
+            traj = None
             pending_reason = "plan_end"
-        o = executor.execute(stance, step.leg, step.target, next_target=step.next_target, slow_factor=step.slow_factor)
+        o = executor.execute(stance, step.leg, step.target, next_target=step.next_target, slow_factor=step.slow_factor,
+                             trajectory=traj)
         steps += 1
         outcomes.append(o.outcome)
         source.step_done(step, o.outcome)
@@ -331,12 +337,20 @@ def cross_terrain(
     )
 
 
-def _unsafe_reason(stance: np.ndarray, step: PlannedStep, config: CrossingConfig, model: Any, executor: StepExecutor) -> str:
-    """``""`` if the safety monitor passes ``step`` from the measured stance, else the rule broken."""
+def _unsafe_reason(stance: np.ndarray, step: PlannedStep, config: CrossingConfig, model: Any,
+                   executor: StepExecutor) -> tuple[str, Any]:
+    """``("", trajectory)`` if the safety monitor passes ``step`` from the measured stance, else
+    ``(rule broken, None)``. Reachability is tested on the step trajectory the executor would run
+    (every leg's IK along it), not on nominal poses."""
     verdict = check_step(stance, step.leg, step.target, config.safety)
     if not verdict.safe:
-        return verdict.reason
-    check = getattr(model, "step_reachable", None)
-    if config.reach_check and check is not None and not check(stance, step.leg, step.target):
-        return "unreachable"
-    return ""
+        return verdict.reason, None
+    if not config.reach_check:
+        return "", None
+    try:
+        traj = executor.plan(stance, step.leg, step.target, next_target=step.next_target)
+    except StackError:
+        return "unreachable", None
+    if not executor.reachable(traj):
+        return "unreachable", None
+    return "", traj

@@ -149,8 +149,33 @@ class StepExecutor:
         self.control_time_s = 0.0  # wall-clock time spent in the controllers (not the backend)
 
     # ------------------------------------------------------------------ one step
+    def plan(self, stance: np.ndarray, leg: int, target: np.ndarray, *,
+             next_target: np.ndarray | None = None) -> StepTrajectory:
+        """The appendix A trajectory the next :meth:`execute` would run from ``stance``: its
+        spline starts at the last desired body pose (with its velocity), or at the measured pose
+        after :meth:`hold`."""
+        body_start = self.desired_body if self.desired_body is not None else self.backend.state().body
+        v0 = self._end_velocity if self.desired_body is not None else None
+        return plan_step(self.heightmap, stance, leg, target, body_start=body_start, next_target=next_target,
+                         body_config=self.config.body_targets, timing=self.config.timing,
+                         body_start_velocity_m_s=v0, params=self.params)
+
+    def reachable(self, trajectory: StepTrajectory, samples: int = 24) -> bool:
+        """The safety monitor's "still reachable" test on ``trajectory`` (the IK of appendix A.1
+        at ``samples`` times): the three support legs reach their footholds throughout, the
+        flight leg reaches its path over the last 30 % of the flight and its foothold. (While it
+        lifts off, a flight leg that trails out of reach just follows its closest reachable point.)"""
+        times = np.linspace(0.0, trajectory.duration_s, samples)
+        _, ok = trajectory.joint_angles_at(times)
+        leg = int(trajectory.leg)
+        support = np.ones(4, dtype=bool)
+        support[leg] = False
+        late = np.asarray(trajectory.flight_fraction(times)) >= 0.7
+        return bool(np.all(ok[:, support]) and np.all(ok[late, leg]))
+
     def execute(self, stance: np.ndarray, leg: int, target: np.ndarray, *,
-                next_target: np.ndarray | None = None, slow_factor: float = 1.0) -> StepOutcome:
+                next_target: np.ndarray | None = None, slow_factor: float = 1.0,
+                trajectory: StepTrajectory | None = None) -> StepOutcome:
         """Execute a step of ``leg`` to ``target`` from the measured ``stance``.
 
         ``slow_factor`` ≥ 1 stretches the step's clock (the step library's slow-down of a
@@ -160,11 +185,7 @@ class StepExecutor:
 
         backend = self.backend
         state = backend.state()
-        body_start = self.desired_body if self.desired_body is not None else state.body
-        v0 = self._end_velocity if self.desired_body is not None else None
-        traj = plan_step(self.heightmap, stance, leg, target, body_start=body_start, next_target=next_target,
-                         body_config=self.config.body_targets, timing=self.config.timing,
-                         body_start_velocity_m_s=v0, params=self.params)
+        traj = trajectory if trajectory is not None else self.plan(stance, leg, target, next_target=next_target)
         dt = backend.command_period_s
         rate_scale = 1.0 / max(1.0, float(slow_factor))
         t0 = state.time_s

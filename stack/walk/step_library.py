@@ -1,0 +1,318 @@
+"""A library of footsteps instead of replanning (thesis §3.4.2).
+
+Every plan's steps go into the library, each indexed by the world positions of the four feet at
+its start. After each step (and at start-up) the robot takes the step whose start is nearest by
+the **sum of the four feet's Euclidean distances**; only when that step is unsafe or unreachable
+does it stop, plan, and add the new plan (earlier plans stay usable).
+
+Experience (§3.4.2): a step selected again while it is among the last few steps taken is
+executed more slowly; a step selected more than a set number of times in one trial gets a
+penalty added to its distance, chosen so that from the same state the second-best step wins.
+
+The library persists in the store of stored behaviours (``docs/store.md``, domain ``dog``, kind
+``step``), bound to one terrain (name and content hash) and one goal region: every step keeps
+its start stance, leg, foothold (touch-down), lift-off point, the planned time series of joint
+angles and body pose, and the goal it was planned for. A plan's steps are appended in one
+transaction, so crossings from many starts accumulate across runs and processes.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from stack.errors import InvalidInputError
+from stack.walk.crossing import PlannedStep, StepSource
+
+__all__ = [
+    "StepLibraryConfig",
+    "StepLibrary",
+    "LibrarySource",
+    "stance_distances",
+    "open_step_store",
+    "STEP_PLANNER_LABEL",
+]
+
+#: The ``planner`` label of steps from the footstep planner in the store.
+STEP_PLANNER_LABEL = "footstep"
+
+
+def stance_distances(stances: np.ndarray, stance: np.ndarray) -> np.ndarray:
+    """``(N,)`` sum over the four feet of the Euclidean distance [m] between ``stance (4, 3)``
+    and each of ``stances (N, 4, 3)`` (thesis §3.4.2's lookup metric)."""
+    d = np.asarray(stances, dtype=np.float64) - np.asarray(stance, dtype=np.float64)[None]
+    return np.sqrt(np.einsum("nfk,nfk->nf", d, d)).sum(axis=1)
+
+
+@dataclass(frozen=True, kw_only=True)
+class StepLibraryConfig:
+    """The library's experience rules (thesis §3.4.2; the thesis gives no numbers).
+
+    Attributes:
+        recent_window: how many of the last steps taken are remembered; a step selected again
+            while among them is slowed down; 3.
+        slow_factor: a slowed-down step takes this many times its planned duration; 1.5.
+        max_selections: a step selected more than this many times in one trial gets a penalty; 2.
+        penalty_margin_m: the penalty exceeds the gap to the second-best step by this [m]; 0.005.
+        kdtree_min_steps: from this many steps on, the lookup prunes with a kd-tree (exact, see
+            :meth:`StepLibrary.nearest`); 512.
+    """
+
+    recent_window: int = 3
+    slow_factor: float = 1.5
+    max_selections: int = 2
+    penalty_margin_m: float = 0.005
+    kdtree_min_steps: int = 512
+
+    def __post_init__(self) -> None:
+        for name, low in (("recent_window", 0), ("max_selections", 1), ("kdtree_min_steps", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise InvalidInputError(name, f"must be an integer >= {low}", v)
+        v = self.slow_factor
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 1.0:
+            raise InvalidInputError("slow_factor", "must be a number >= 1", v)
+        v = self.penalty_margin_m
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0.0:
+            raise InvalidInputError("penalty_margin_m", "must be a positive number [m]", v)
+
+
+class StepLibrary:
+    """Steps indexed by their start stance, with the §3.4.2 selection rules.
+
+    Arrays (``N`` steps): ``stances (N, 4, 3)`` start stances [m], ``legs (N,)``, ``targets
+    (N, 3)`` footholds [m], ``next_targets (N, 3)`` the plan's following foothold (NaN at a plan's
+    end), ``plan_ids (N,)``, ``behavior_ids (N,)`` (store ids, -1 if not stored), ``penalties
+    (N,)`` [m] (per trial).
+    """
+
+    def __init__(self, config: StepLibraryConfig = StepLibraryConfig()) -> None:
+        self.config = config
+        self.stances = np.zeros((0, 4, 3))
+        self.legs = np.zeros(0, dtype=np.int64)
+        self.targets = np.zeros((0, 3))
+        self.next_targets = np.zeros((0, 3))
+        self.plan_ids = np.zeros(0, dtype=np.int64)
+        self.behavior_ids = np.zeros(0, dtype=np.int64)
+        self.penalties = np.zeros(0)
+        self._tree = None
+        self._tree_n = 0
+        self.new_trial()
+
+    def __len__(self) -> int:
+        return int(self.legs.shape[0])
+
+    # ------------------------------------------------------------------ contents
+    def add_steps(self, stances: Any, legs: Any, targets: Any, *, next_targets: Any = None, plan_id: int = 0,
+                  behavior_ids: Any = None) -> np.ndarray:
+        """Append steps; returns their indices."""
+        s = np.asarray(stances, dtype=np.float64).reshape(-1, 4, 3)
+        k = s.shape[0]
+        lg = np.asarray(legs, dtype=np.int64).reshape(k)
+        t = np.asarray(targets, dtype=np.float64).reshape(k, 3)
+        if not (np.all(np.isfinite(s)) and np.all(np.isfinite(t))):
+            raise InvalidInputError("steps", "stances and targets must be finite [m]")
+        if np.any((lg < 0) | (lg > 3)):
+            raise InvalidInputError("legs", "must be leg indices 0-3", lg.tolist())
+        nt = np.full((k, 3), np.nan) if next_targets is None else np.asarray(next_targets, dtype=np.float64).reshape(k, 3)
+        bids = np.full(k, -1, dtype=np.int64) if behavior_ids is None else np.asarray(behavior_ids, dtype=np.int64).reshape(k)
+        n0 = len(self)
+        self.stances = np.concatenate([self.stances, s])
+        self.legs = np.concatenate([self.legs, lg])
+        self.targets = np.concatenate([self.targets, t])
+        self.next_targets = np.concatenate([self.next_targets, nt])
+        self.plan_ids = np.concatenate([self.plan_ids, np.full(k, int(plan_id), dtype=np.int64)])
+        self.behavior_ids = np.concatenate([self.behavior_ids, bids])
+        self.penalties = np.concatenate([self.penalties, np.zeros(k)])
+        self.counts = np.concatenate([self.counts, np.zeros(k, dtype=np.int64)])
+        return np.arange(n0, n0 + k)
+
+    def add_plan(self, plan: Any, *, plan_id: int | None = None, behavior_ids: Any = None) -> np.ndarray:
+        """Append the steps of a :class:`planners.footstep.FootstepPlan` (start stance of step i =
+        ``plan.stances[i]``)."""
+        n = len(plan.legs)
+        if n == 0:
+            return np.zeros(0, dtype=np.int64)
+        targets = np.asarray(plan.targets, dtype=np.float64)
+        nxt = np.full((n, 3), np.nan)
+        nxt[:-1] = targets[1:]
+        pid = (int(self.plan_ids.max()) + 1 if len(self) else 0) if plan_id is None else plan_id
+        return self.add_steps(np.asarray(plan.stances)[:n], plan.legs, targets, next_targets=nxt, plan_id=pid,
+                              behavior_ids=behavior_ids)
+
+    # ------------------------------------------------------------------ lookup
+    def distances(self, stance: Any) -> np.ndarray:
+        """``(N,)`` lookup values: sum of foot distances [m] plus each step's penalty."""
+        return stance_distances(self.stances, stance) + self.penalties
+
+    def nearest(self, stance: Any, k: int = 2) -> tuple[np.ndarray, np.ndarray]:
+        """The ``k`` best steps from ``stance``: ``(indices, values)``, values ascending, ties to
+        the lower index. Exact: with a kd-tree over the 12-D stances (from ``kdtree_min_steps``
+        steps), since the sum of the four foot distances is at least the 12-D Euclidean distance
+        and penalties are ≥ 0, every step that can beat the k-th best of the 12-D nearest
+        candidates lies within that value in 12-D; only those are evaluated exactly."""
+        s = np.asarray(stance, dtype=np.float64)
+        n = len(self)
+        if n == 0:
+            return np.zeros(0, dtype=np.int64), np.zeros(0)
+        k = min(k, n)
+        if n < self.config.kdtree_min_steps:
+            values = self.distances(s)
+            order = np.lexsort((np.arange(n), values))[:k]
+            return order, values[order]
+        tree = self._kdtree()
+        q = s.reshape(12)
+        _, cand = tree.query(q, k=min(n, max(8, 4 * k)))
+        cand = np.atleast_1d(cand)
+        vals = stance_distances(self.stances[cand], s) + self.penalties[cand]
+        bound = float(np.sort(vals)[k - 1])
+        inside = np.asarray(tree.query_ball_point(q, r=bound * (1 + 1e-12) + 1e-15), dtype=np.int64)
+        inside = np.union1d(inside, cand)
+        values = stance_distances(self.stances[inside], s) + self.penalties[inside]
+        order = np.lexsort((inside, values))[:k]
+        return inside[order], values[order]
+
+    def _kdtree(self):
+        if self._tree is None or self._tree_n != len(self):
+            from scipy.spatial import cKDTree
+
+            self._tree = cKDTree(self.stances.reshape(-1, 12))
+            self._tree_n = len(self)
+        return self._tree
+
+    # ------------------------------------------------------------------ experience (§3.4.2)
+    def new_trial(self) -> None:
+        """Forget the per-trial experience (selection counts, penalties, recent steps)."""
+        self.counts = np.zeros(len(self), dtype=np.int64) if hasattr(self, "legs") else np.zeros(0, dtype=np.int64)
+        self.penalties = np.zeros(len(self))
+        self.recent: deque[int] = deque(maxlen=max(1, self.config.recent_window))
+
+    def select(self, stance: Any) -> tuple[int, float, float] | None:
+        """Select the step to take from ``stance``: ``(index, slow_factor, value)`` or None when the
+        library is empty. Applies the experience rules: slowed down if the step is among the last
+        ``recent_window`` steps taken; once it has been selected more than ``max_selections``
+        times, its penalty grows so that from this stance the second-best step wins next time."""
+        idx, vals = self.nearest(stance, k=2)
+        if len(idx) == 0:
+            return None
+        i = int(idx[0])
+        slow = self.config.slow_factor if (self.config.recent_window > 0 and i in self.recent) else 1.0
+        self.counts[i] += 1
+        if self.counts[i] > self.config.max_selections and len(idx) > 1:
+            self.penalties[i] += float(vals[1] - vals[0]) + self.config.penalty_margin_m
+        self.recent.append(i)
+        return i, slow, float(vals[0])
+
+    def step(self, index: int) -> PlannedStep:
+        nt = self.next_targets[index]
+        return PlannedStep(leg=int(self.legs[index]), target=self.targets[index].copy(),
+                           next_target=None if np.any(np.isnan(nt)) else nt.copy(), key=int(index))
+
+
+class LibrarySource(StepSource):
+    """The step library as the crossing's step source (thesis §3.4.2).
+
+    ``store`` (optional, a :class:`~stack.store.BehaviorStore` of domain ``dog``): new plans are
+    appended to it; ``step_data(plan) -> list of array dicts`` gives each step's stored arrays
+    (the planned time series); without it only stance, leg, lift-off and touch-down are stored.
+    """
+
+    def __init__(self, library: StepLibrary | None = None, *, store: Any = None,
+                 step_data: Callable[[Any], list[Mapping[str, np.ndarray]]] | None = None,
+                 goal: Mapping[str, Any] | None = None) -> None:
+        self.library = library if library is not None else StepLibrary()
+        self.store = store
+        self.step_data = step_data
+        self.goal = dict(goal) if goal is not None else {}
+        self.selections: list[int] = []
+        self.plans_added = 0
+
+    def next_step(self, stance: np.ndarray, expected_leg: int) -> PlannedStep | None:
+        got = self.library.select(stance)
+        if got is None:
+            return None
+        i, slow, _ = got
+        self.selections.append(i)
+        st = self.library.step(i)
+        return PlannedStep(leg=st.leg, target=st.target, next_target=st.next_target, key=i, slow_factor=slow)
+
+    def add_plan(self, plan: Any) -> None:
+        bids = None
+        if self.store is not None:
+            bids = append_plan_to_store(self.store, plan, step_data=self.step_data, goal=self.goal)
+        self.library.add_plan(plan, behavior_ids=bids)
+        self.plans_added += 1
+        # the new plan's first step starts exactly at this stance: it must win the next lookup
+        # even where a penalty sits on an older step; clear the recent memory of old steps so the
+        # fresh step is not slowed down.
+        self.library.recent.clear()
+
+    def close(self) -> None:
+        if self.store is not None:
+            self.store.close()
+            self.store = None
+
+
+# --------------------------------------------------------------------------- persistence
+def open_step_store(path: str | Path, *, terrain_name: str, terrain_hash: str, goal_xy: Any, goal_radius_m: float,
+                    create: bool = True):
+    """Open (or create) the step library file bound to one terrain and one goal region.
+
+    Raises:
+        stack.store.StoreBindingError: the file serves another terrain or goal (one line naming
+            the difference; the file is left untouched).
+    """
+    from stack.store import BehaviorStore
+
+    gx, gy = (float(v) for v in goal_xy)
+    goal = {"center_m": [round(gx, 6), round(gy, 6)], "radius_m": round(float(goal_radius_m), 6)}
+    binding = dict(domain="dog", layout_name=terrain_name, layout_hash=terrain_hash, goal=goal)
+    if create:
+        return BehaviorStore.open_or_create(path, **binding)
+    return BehaviorStore.open(path, **binding)
+
+
+def load_step_library(store: Any, config: StepLibraryConfig = StepLibraryConfig()) -> StepLibrary:
+    """A :class:`StepLibrary` with every step of ``store`` (plans keep their ids and order)."""
+    lib = StepLibrary(config)
+    rows = list(store.behaviors("step", names=("stance", "touchdown", "leg", "next_target", "has_next")))
+    if not rows:
+        return lib
+    stances = np.stack([r.arrays["stance"] for r in rows])
+    targets = np.stack([r.arrays["touchdown"] for r in rows])
+    legs = np.array([int(r.arrays["leg"][0]) for r in rows])
+    nxt = np.stack([r.arrays["next_target"] if bool(r.arrays["has_next"][0]) else np.full(3, np.nan) for r in rows])
+    plan_ids = np.array([int(r.meta.get("plan", 0)) for r in rows])
+    for pid in np.unique(plan_ids):
+        m = plan_ids == pid
+        lib.add_steps(stances[m], legs[m], targets[m], next_targets=nxt[m], plan_id=int(pid),
+                      behavior_ids=np.array([r.id for r, k in zip(rows, m) if k]))
+    return lib
+
+
+def append_plan_to_store(store: Any, plan: Any, *, step_data: Callable[[Any], list[Mapping[str, np.ndarray]]] | None = None,
+                         goal: Mapping[str, Any] | None = None, origin: str = "replan") -> list[int]:
+    """Append a plan's steps to ``store`` in one transaction; returns their behaviour ids."""
+    n = len(plan.legs)
+    if n == 0:
+        return []
+    extra = step_data(plan) if step_data is not None else [{} for _ in range(n)]
+    existing = [b.meta.get("plan", 0) for b in store.behaviors("step", names=("leg",))]
+    plan_id = (max(existing) + 1) if existing else 0
+    targets = np.asarray(plan.targets, dtype=np.float64)
+    items = []
+    for i in range(n):
+        stance = np.asarray(plan.stances[i], dtype=np.float64)
+        leg = int(plan.legs[i])
+        has_next = i + 1 < n
+        nxt = targets[i + 1] if has_next else targets[i]  # the store keeps finite arrays only
+        arrays = {"stance": stance, "liftoff": stance[leg], "touchdown": targets[i], "leg": np.array([leg]),
+                  "next_target": nxt, "has_next": np.array([has_next]), **extra[i]}
+        items.append(dict(kind="step", planner=STEP_PLANNER_LABEL, origin=origin, arrays=arrays,
+                          meta={"plan": plan_id, "index": i, "goal": dict(goal or {})}))
+    return store.add_behaviors(items)

@@ -1,0 +1,163 @@
+"""The step library (thesis §3.4.2): nearest-step selection against brute force, the slow-down
+and penalty rules, the store round trip and its binding."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stack.errors import InvalidInputError
+from stack.walk.step_library import (
+    LibrarySource,
+    StepLibrary,
+    StepLibraryConfig,
+    append_plan_to_store,
+    load_step_library,
+    open_step_store,
+    stance_distances,
+)
+
+STAND = np.array([[0.0667, 0.08, 0.01], [0.0667, -0.08, 0.01], [-0.0667, 0.08, 0.01], [-0.0667, -0.08, 0.01]])
+
+
+class Plan:
+    """The parts of a planners.footstep.FootstepPlan a library reads."""
+
+    def __init__(self, stances, legs, targets):
+        self.stances = np.asarray(stances)
+        self.legs = np.asarray(legs)
+        self.targets = np.asarray(targets)
+
+
+def random_plan(rng, n=6, offset=0.0):
+    stances = [STAND + [offset, 0.0, 0.0]]
+    legs, targets = [], []
+    for i in range(n):
+        leg = (0, 3, 1, 2)[i % 4]
+        t = stances[-1][leg] + [rng.uniform(0.03, 0.1), rng.uniform(-0.01, 0.01), 0.0]
+        s = stances[-1].copy()
+        s[leg] = t
+        legs.append(leg)
+        targets.append(t)
+        stances.append(s)
+    return Plan(stances, legs, targets)
+
+
+def brute_force(stances, penalties, query):
+    best = None
+    for i, s in enumerate(stances):
+        v = sum(float(np.linalg.norm(s[f] - query[f])) for f in range(4)) + penalties[i]
+        if best is None or v < best[1]:
+            best = (i, v)
+    return best
+
+
+@pytest.mark.parametrize("n, kd", [(40, 512), (3000, 256)])
+def test_nearest_step_equals_brute_force(n, kd):
+    rng = np.random.default_rng(n)
+    lib = StepLibrary(StepLibraryConfig(kdtree_min_steps=kd))
+    lib.add_steps(STAND[None] + rng.normal(0, 0.05, (n, 4, 3)), rng.integers(0, 4, n), rng.normal(0, 0.1, (n, 3)))
+    lib.penalties[:] = rng.uniform(0, 0.02, n) * (rng.random(n) < 0.3)
+    for _ in range(60):
+        q = STAND + rng.normal(0, 0.05, (4, 3))
+        idx, vals = lib.nearest(q, k=2)
+        i, v = brute_force(lib.stances, lib.penalties, q)
+        assert idx[0] == i and vals[0] == pytest.approx(v, abs=1e-12)
+        assert vals[1] >= vals[0]
+    assert stance_distances(lib.stances[:2], lib.stances[0])[0] == 0.0
+
+
+def test_plan_steps_are_indexed_by_their_start_stance():
+    rng = np.random.default_rng(1)
+    plan = random_plan(rng)
+    lib = StepLibrary()
+    lib.add_plan(plan)
+    assert len(lib) == 6
+    for i in range(6):
+        idx, vals = lib.nearest(plan.stances[i], k=1)
+        assert idx[0] == i and vals[0] == 0.0
+        st = lib.step(i)
+        assert st.leg == plan.legs[i] and np.array_equal(st.target, plan.targets[i])
+        assert (st.next_target is None) == (i == 5)
+
+
+def test_slow_down_of_a_repeated_step_and_the_penalty_rule():
+    rng = np.random.default_rng(2)
+    plan = random_plan(rng, n=4)
+    cfg = StepLibraryConfig(recent_window=3, slow_factor=1.5, max_selections=2, penalty_margin_m=0.005)
+    lib = StepLibrary(cfg)
+    lib.add_plan(plan)
+    query = plan.stances[1] + 0.002
+    i1, slow1, v1 = lib.select(query)
+    assert i1 == 1 and slow1 == 1.0  # first time: planned speed
+    i2, slow2, _ = lib.select(query)
+    assert i2 == 1 and slow2 == 1.5  # among the last steps taken: slowed down (§3.4.2)
+    idx, vals = lib.nearest(query, k=2)
+    gap = vals[1] - vals[0]
+    i3, _, _ = lib.select(query)  # third selection > max_selections: penalised from now on
+    assert i3 == 1 and lib.penalties[1] == pytest.approx(gap + 0.005)
+    i4, _, _ = lib.select(query)
+    assert i4 == idx[1]  # from the same state the second-best step wins
+    lib.new_trial()
+    assert lib.penalties.sum() == 0 and lib.counts.sum() == 0
+    assert lib.select(query)[0] == 1
+
+
+def test_library_source_prefers_a_new_plan_from_the_current_stance():
+    rng = np.random.default_rng(3)
+    src = LibrarySource()
+    assert src.next_step(STAND, 0) is None
+    src.add_plan(random_plan(rng, offset=0.2))
+    here = STAND + [0.05, 0.0, 0.0]
+    fresh = random_plan(rng, offset=0.05)
+    src.add_plan(fresh)
+    step = src.next_step(here, 0)
+    assert step.key == 6 and step.leg == fresh.legs[0] and step.slow_factor == 1.0
+
+
+def test_store_round_trip_and_binding(tmp_path):
+    from stack.store import StoreBindingError
+
+    rng = np.random.default_rng(4)
+    path = tmp_path / "steps.sqlite"
+    plans = [random_plan(rng), random_plan(rng, offset=0.3)]
+
+    def data(plan):
+        n = len(plan.legs)
+        return [{"times": np.linspace(0, 0.5, 11), "joint_angles": rng.normal(size=(11, 12)),
+                 "body_pose": np.column_stack([rng.normal(size=(11, 3)), np.tile([0, 0, 0, 1.0], (11, 1))])}
+                for _ in range(n)]
+
+    with open_step_store(path, terrain_name="flat", terrain_hash="ab" * 32, goal_xy=(1.5, 0.305), goal_radius_m=0.05) as store:
+        ids = append_plan_to_store(store, plans[0], step_data=data, goal={"xy": [1.5, 0.305]})
+        append_plan_to_store(store, plans[1])
+        assert len(ids) == 6 and store.count("step") == 12
+        got = store.get(ids[2])
+        assert got.arrays["joint_angles"].shape == (11, 12) and got.meta["plan"] == 0 and got.meta["index"] == 2
+        assert np.array_equal(got.arrays["stance"], plans[0].stances[2])
+        assert np.array_equal(got.arrays["liftoff"], plans[0].stances[2][plans[0].legs[2]])
+        assert np.array_equal(got.arrays["touchdown"], plans[0].targets[2])
+    with open_step_store(path, terrain_name="flat", terrain_hash="ab" * 32, goal_xy=(1.5, 0.305), goal_radius_m=0.05,
+                         create=False) as store:
+        lib = load_step_library(store)
+    assert len(lib) == 12 and set(lib.plan_ids.tolist()) == {0, 1}
+    for p, plan in enumerate(plans):
+        for i in range(6):
+            k = 6 * p + i
+            assert np.array_equal(lib.stances[k], plan.stances[i]) and lib.legs[k] == plan.legs[i]
+    assert np.isnan(lib.next_targets[5]).all() and np.array_equal(lib.next_targets[4], plans[0].targets[5])
+    before = path.read_bytes()
+    with pytest.raises(StoreBindingError, match="layout_hash|terrain|flat"):
+        open_step_store(path, terrain_name="flat", terrain_hash="cd" * 32, goal_xy=(1.5, 0.305), goal_radius_m=0.05)
+    with pytest.raises(StoreBindingError, match="goal"):
+        open_step_store(path, terrain_name="flat", terrain_hash="ab" * 32, goal_xy=(1.0, 0.305), goal_radius_m=0.05)
+    assert path.read_bytes() == before
+
+
+def test_config_validation():
+    with pytest.raises(InvalidInputError, match="slow_factor"):
+        StepLibraryConfig(slow_factor=0.5)
+    with pytest.raises(InvalidInputError, match="max_selections"):
+        StepLibraryConfig(max_selections=0)
+    with pytest.raises(InvalidInputError, match="legs"):
+        StepLibrary().add_steps(STAND[None], [7], [[0, 0, 0]])
