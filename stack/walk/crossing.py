@@ -118,7 +118,9 @@ class CrossingConfig:
         plan_reach_margin_m: the planner's footholds must be reachable with every foot pushed
             this much farther from its hip [m]; 0.01. The monitor checks plain reachability.
         footholds: the footstep model's terrain and action settings.
-        planner: the footstep planner's search settings.
+        planner: the footstep planner's search settings; weight 3 (with the planning margins and
+            the lateral footprint cost, weight 2 ran into the 2 s limit from every modular-rocks
+            start; weight 3 plans them in 0.3-1.1 s).
         executor: step execution and controllers.
     """
 
@@ -132,7 +134,7 @@ class CrossingConfig:
                                                                          max_diagonal_distance_m=0.33))
     plan_reach_margin_m: float = 0.01
     footholds: FootholdConfig = field(default_factory=FootholdConfig)
-    planner: FootstepPlannerConfig = field(default_factory=FootstepPlannerConfig)
+    planner: FootstepPlannerConfig = field(default_factory=lambda: FootstepPlannerConfig(weight=3.0))
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
 
     def __post_init__(self) -> None:
