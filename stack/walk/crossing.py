@@ -134,7 +134,7 @@ class CrossingConfig:
                                                                          max_diagonal_distance_m=0.33))
     plan_reach_margin_m: float = 0.01
     footholds: FootholdConfig = field(default_factory=FootholdConfig)
-    planner: FootstepPlannerConfig = field(default_factory=lambda: FootstepPlannerConfig(weight=3.0))
+    planner: FootstepPlannerConfig = field(default_factory=lambda: FootstepPlannerConfig(weight=3.0, time_limit_s=5.0))
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
 
     def __post_init__(self) -> None:

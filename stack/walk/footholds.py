@@ -81,7 +81,8 @@ _ROLES = np.array([support_roles(i) for i in range(4)])  # (4, 3): single, actio
 _HEADING_FADE_M = 0.1
 #: leg -> (front/hind sign, left/right sign) of its nominal position in the stance frame
 _LEG_SIGNS = np.array([[1.0, 1.0], [1.0, -1.0], [-1.0, 1.0], [-1.0, -1.0]])
-_LATERAL_SCALE_M = 0.03  # the lateral offset at which lateral_cost is paid in full
+_LATERAL_SCALE_M = 0.03
+_CONTACT_SLOPE_REF_RAD = 0.6  # the contact slope at which contact_slope_cost is paid in full  # the lateral offset at which lateral_cost is paid in full
 
 
 def _positive(name: str, value: Any, *, allow_zero: bool = False) -> None:
@@ -154,6 +155,16 @@ class FootholdConfig:
         min_foot_separation_m: smallest x-y distance between a foothold and the other feet;
             0.05 (two foot spheres plus the lower legs' capsules).
         check_ik: test reachability (switch off only to measure its effect).
+        contact_slope_limit_rad: *our addition, off by default*: the steepest contact normal of
+            the resting foot (the gradient of the resting surface, not its plane fit) within
+            ``edge_radius_m`` may be at most this [rad]; ``None``: off.
+        contact_slope_cost: *off by default*: extra cost [steps] of a 0.6 rad (34 deg) steepest
+            contact normal, growing with the square; 0. Feet landed on rock rims with 24-47 deg
+            contact normals (the friction cone of 0.8 is 38.7 deg) and slid off, 6.7 cm in one step
+            on the modular rocks without disturbances. A hard limit of 0.5-0.6 rad left no plan on
+            the modular rocks (valid footholds 49 % -> 42 %); limit 0.9 with cost 0.5 planned in
+            1.3-4.7 s unloaded but hit the 5 s limit from every start in the experiment, and the
+            truncated-rocks crossings still fell (5 of 5). Kept as options (``docs/walking.md``).
         lateral_cost: *our addition*: extra cost [steps] of a foothold 3 cm sideways off the leg's
             nominal line in the stance frame (grows with the square); 0.3. Without it the stance
             sheared step by step (lateral offsets + snapping) until, after a slip, no step from it
@@ -192,6 +203,8 @@ class FootholdConfig:
     reach_margin_m: float = 0.0
     min_foot_separation_m: float = 0.05
     check_ik: bool = True
+    contact_slope_limit_rad: float | None = None
+    contact_slope_cost: float = 0.0
     lateral_cost: float = 0.3
     max_step_over_m: float | None = 0.05
     min_body_clearance_m: float | None = 0.005
@@ -355,10 +368,21 @@ def foothold_map(heightmap: Heightmap, config: FootholdConfig = FootholdConfig()
     if ny > 2 * border and nx > 2 * border:
         inside[border:ny - border, border:nx - border] = True
     inside &= ~ndi.binary_dilation(nan, structure=foot) if nan.any() else True
+    # Contact slope: the sphere's contact normal is the normal of the resting surface R, whose
+    # kinks at rock rims the plane fit smooths away; the steepest contact within the edge radius
+    # (placement error) must stay inside the friction cone with a margin.
+    if config.contact_slope_limit_rad is not None:
+        gyc, gxc = np.gradient(Rf, res)
+        contact = ndi.maximum_filter(np.arctan(np.hypot(gxc, gyc)), footprint=foot, mode="nearest")
+    else:
+        contact = np.zeros_like(Rf)
     valid = inside & (slope <= config.slope_limit_rad) & (rough <= config.roughness_limit_m) & (edge <= config.edge_limit_m)
+    if config.contact_slope_limit_rad is not None:
+        valid &= contact <= config.contact_slope_limit_rad
     cost = (config.slope_cost * (slope / config.slope_limit_rad) ** 2
             + config.roughness_cost * (rough / config.roughness_limit_m) ** 2
-            + config.edge_cost * (edge / config.edge_limit_m) ** 2)
+            + config.edge_cost * (edge / config.edge_limit_m) ** 2
+            + config.contact_slope_cost * (contact / _CONTACT_SLOPE_REF_RAD) ** 2)
     cost = np.where(valid, cost, np.inf)
     # Foothold adjustment: the cheapest valid foothold within the snap radius (first in disc
     # order on ties: deterministic).
