@@ -161,3 +161,39 @@ def test_config_validation():
         StepLibraryConfig(max_selections=0)
     with pytest.raises(InvalidInputError, match="legs"):
         StepLibrary().add_steps(STAND[None], [7], [[0, 0, 0]])
+
+
+def test_cli_library_mode_reuses_stored_steps_and_refuses_another_goal(capsys, tmp_path):
+    import json
+
+    from stack.cli.main import main
+    from stack.store import BehaviorStore
+
+    lib = tmp_path / "steps.sqlite"
+    argv = ["dog", "cross", "flat", "--start", "0.3", "0.305", "0", "--goal", "0.6", "0.305", "--no-disturbances",
+            "--mode", "library", "--library", str(lib), "--json"]
+    runs = []
+    for _ in range(2):
+        code = main(argv)
+        out, err = capsys.readouterr()
+        assert code == 0, err
+        runs.append(json.loads(out))
+    first, second = runs
+    assert first["reached"] and first["planner_invocations"] == 1 and first["library"]["plans_added"] == 1
+    assert first["library"]["steps_before"] == 0 and first["library"]["steps_after"] >= first["steps"]
+    # the second crossing from the same start takes every step from the library: no planning
+    assert second["reached"] and second["planner_invocations"] == 0
+    assert second["library"]["steps_before"] == second["library"]["steps_after"] == first["library"]["steps_after"]
+    with BehaviorStore.open(lib, readonly=True) as store:
+        steps = list(store.behaviors("step"))
+        assert len(steps) == first["library"]["steps_after"]
+        assert steps[0].arrays["joint_angles"].shape[1] == 12 and steps[0].arrays["body_pose"].shape[1] == 7
+        assert store.domain == "dog" and store.layout_name == "flat"
+    before = lib.read_bytes()
+    code = main([*argv[:8], "0.7", *argv[9:]])
+    _, err = capsys.readouterr()
+    assert code == 2 and "goal" in err and err.count("\n") == 1
+    assert lib.read_bytes() == before
+    code = main(["dog", "cross", "flat", "--start", "0.3", "0.305", "0", "--goal", "0.6", "0.305", "--library", str(lib)])
+    _, err = capsys.readouterr()
+    assert code == 2 and "--library" in err

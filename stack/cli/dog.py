@@ -180,15 +180,33 @@ def _cmd_cross(args: argparse.Namespace) -> int:
     from stack.walk.run import run_crossing
 
     config = CrossingConfig(goal_radius_m=args.goal_radius)
-    source = None  # sequential execution with replanning (the step library plugs in a StepSource)
+    for name, xy in (("start", (x, y)), ("goal", tuple(args.goal))):
+        if not bool(heightmap.contains(np.array([xy]))[0]):
+            raise InvalidInputError(name, "must lie on the terrain", list(xy))
+    if args.library is not None and args.mode != "library":
+        raise InvalidInputError("--library", "only with --mode library", args.library)
+    source = None  # sequential execution with replanning
+    if args.mode == "library":
+        if args.library is None:
+            raise InvalidInputError("--library", "--mode library needs a library file (--library LIB)")
+        from stack.walk.step_library import open_library_source
+
+        source = open_library_source(args.library, heightmap=heightmap, terrain_name=label,
+                                     goal_xy=tuple(args.goal), goal_radius_m=args.goal_radius)
     from stack.walk.run import default_backend_config
 
-    summary, trace = run_crossing(heightmap, start=(x, y, math.radians(yaw_deg)), goal_xy=tuple(args.goal),
-                                  seed=args.seed, config=config, source=source, gui=args.gui, terrain_name=label,
-                                  record=args.trace is not None,
-                                  backend_config=default_backend_config(args.seed, disturbances=not args.no_disturbances))
-    if source is not None and hasattr(source, "close"):
-        source.close()
+    try:
+        library_before = len(source.library) if source is not None else None
+        summary, trace = run_crossing(heightmap, start=(x, y, math.radians(yaw_deg)), goal_xy=tuple(args.goal),
+                                      seed=args.seed, config=config, source=source, gui=args.gui, terrain_name=label,
+                                      record=args.trace is not None,
+                                      backend_config=default_backend_config(args.seed, disturbances=not args.no_disturbances))
+        if source is not None:
+            summary["library"] = {"file": str(args.library), "steps_before": library_before,
+                                  "steps_after": len(source.library), "plans_added": source.plans_added}
+    finally:
+        if source is not None:
+            source.close()
     summary = {"terrain": label, "mode": args.mode, "seed": args.seed, **summary}
     if args.trace is not None and trace is not None:
         from stack.walk.trace import save_crossing_trace
@@ -240,8 +258,10 @@ def register(domains: argparse._SubParsersAction) -> None:
     p.add_argument("--goal", nargs=2, type=_finite("--goal"), required=True, metavar=("X", "Y"), help="goal [m]")
     p.add_argument("--goal-radius", type=_positive("--goal-radius"), default=0.05,
                    help="the goal is reached when the body centre is within this in x-y [m] (default 0.05)")
-    p.add_argument("--mode", choices=("sequential",), default="sequential",
-                   help="sequential execution with replanning (thesis §3.4.1)")
+    p.add_argument("--mode", choices=("sequential", "library"), default="sequential",
+                   help="sequential execution with replanning (thesis §3.4.1, default) or the step library (§3.4.2)")
+    p.add_argument("--library", default=None,
+                   help="step library file (SQLite store) for --mode library: created, or loaded and extended")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the slips, patches and noise (default 0)")
     p.add_argument("--no-disturbances", action="store_true",
                    help="switch off the slips, low-friction patches, placement and motion-capture noise "

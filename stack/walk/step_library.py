@@ -35,6 +35,10 @@ __all__ = [
     "LibrarySource",
     "stance_distances",
     "open_step_store",
+    "open_library_source",
+    "load_step_library",
+    "append_plan_to_store",
+    "planned_step_data",
     "STEP_PLANNER_LABEL",
 ]
 
@@ -316,3 +320,67 @@ def append_plan_to_store(store: Any, plan: Any, *, step_data: Callable[[Any], li
         items.append(dict(kind="step", planner=STEP_PLANNER_LABEL, origin=origin, arrays=arrays,
                           meta={"plan": plan_id, "index": i, "goal": dict(goal or {})}))
     return store.add_behaviors(items)
+
+
+def planned_step_data(heightmap: Any, plan: Any, *, body_start: Any, config: Any = None,
+                      dt_s: float = 0.01) -> list[dict[str, np.ndarray]]:
+    """The stored time series of each step of ``plan`` (chapter 4 needs them): the appendix A
+    trajectories of the plan's steps chained from ``body_start`` (each starts where the last
+    ended, with its velocity), sampled every ``dt_s``: ``times (T,)`` [s], ``joint_angles (T, 12)``
+    [rad] (0 where a leg is out of reach, see ``reachable``), ``body_pose (T, 7)`` [m, xyzw],
+    ``feet (T, 4, 3)`` [m], ``reachable (T, 4)``, ``in_flight (T,)``."""
+    from stack.walk.executor import ExecutorConfig
+    from stack.walk.step_trajectory import plan_step
+
+    cfg = config if config is not None else ExecutorConfig()
+    out = []
+    body, v0 = body_start, None
+    n = len(plan.legs)
+    targets = np.asarray(plan.targets, dtype=np.float64)
+    for i in range(n):
+        nxt = targets[i + 1] if i + 1 < n else None
+        traj = plan_step(heightmap, np.asarray(plan.stances[i]), int(plan.legs[i]), targets[i], body_start=body,
+                         next_target=nxt, body_config=cfg.body_targets, timing=cfg.timing, body_start_velocity_m_s=v0)
+        d = traj.sample(dt_s)
+        q = np.where(np.isfinite(d["joint_angles"]), d["joint_angles"], 0.0)
+        out.append({"times": d["times_s"], "joint_angles": q,
+                    "body_pose": np.column_stack([d["body_positions_in_world"], d["body_quaternions_xyzw"]]),
+                    "feet": d["feet_in_world"], "reachable": d["reachable"], "in_flight": d["in_flight"]})
+        body = traj.body_pose_at(traj.duration_s)
+        v0 = np.asarray(traj.body_end_velocity_m_s)
+    return out
+
+
+def open_library_source(path: str | Path, *, heightmap: Any, terrain_name: str, goal_xy: Any, goal_radius_m: float,
+                        config: StepLibraryConfig = StepLibraryConfig(), body_start: Any = None) -> LibrarySource:
+    """The step library at ``path`` as a crossing's step source: opened (or created) for this
+    terrain (name and content hash) and goal region, its steps loaded, new plans appended with
+    their planned time series (:func:`planned_step_data`).
+
+    Raises:
+        stack.store.StoreBindingError: the file serves another terrain or goal.
+    """
+    store = open_step_store(path, terrain_name=terrain_name, terrain_hash=heightmap.content_hash(),
+                            goal_xy=goal_xy, goal_radius_m=goal_radius_m)
+    try:
+        library = load_step_library(store, config)
+    except BaseException:
+        store.close()
+        raise
+    gx, gy = (float(v) for v in goal_xy)
+    source = LibrarySource(library, store=store, goal={"xy_m": [gx, gy], "radius_m": float(goal_radius_m)})
+    state = {"body": body_start}
+
+    def step_data(plan: Any) -> list[dict[str, np.ndarray]]:
+        from stack.dog.model import BodyPose
+        from stack.walk.body_targets import body_rotation_from_feet
+
+        body = state["body"]
+        if body is None:
+            s0 = np.asarray(plan.stances[0])
+            centre = s0.mean(axis=0)
+            body = BodyPose.from_rotation([centre[0], centre[1], centre[2] + 0.1354], body_rotation_from_feet(s0, int(plan.legs[0])))
+        return planned_step_data(heightmap, plan, body_start=body)
+
+    source.step_data = step_data
+    return source
