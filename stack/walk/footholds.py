@@ -155,6 +155,8 @@ class FootholdConfig:
         min_foot_separation_m: smallest x-y distance between a foothold and the other feet;
             0.05 (two foot spheres plus the lower legs' capsules).
         check_ik: test reachability (switch off only to measure its effect).
+        placement_tolerance_m: *our addition, off by default*: the slope feature of a foothold is
+            the largest within this radius [m] (feet land ~1 cm off their footholds); 0.
         contact_slope_limit_rad: *our addition, off by default*: the steepest contact normal of
             the resting foot (the gradient of the resting surface, not its plane fit) within
             ``edge_radius_m`` may be at most this [rad]; ``None``: off.
@@ -203,6 +205,7 @@ class FootholdConfig:
     reach_margin_m: float = 0.0
     min_foot_separation_m: float = 0.05
     check_ik: bool = True
+    placement_tolerance_m: float = 0.0
     contact_slope_limit_rad: float | None = None
     contact_slope_cost: float = 0.0
     lateral_cost: float = 0.3
@@ -376,6 +379,13 @@ def foothold_map(heightmap: Heightmap, config: FootholdConfig = FootholdConfig()
         contact = ndi.maximum_filter(np.arctan(np.hypot(gxc, gyc)), footprint=foot, mode="nearest")
     else:
         contact = np.zeros_like(Rf)
+    if config.placement_tolerance_m > 0.0:
+        # a foot landing up to the tolerance off its foothold must still find an acceptable slope
+        px, py = _disc(config.placement_tolerance_m / res)
+        npx = int(np.abs(px).max()) if px.size else 0
+        tol = np.zeros((2 * npx + 1, 2 * npx + 1), dtype=bool)
+        tol[py + npx, px + npx] = True
+        slope = ndi.maximum_filter(slope, footprint=tol, mode="nearest")
     valid = inside & (slope <= config.slope_limit_rad) & (rough <= config.roughness_limit_m) & (edge <= config.edge_limit_m)
     if config.contact_slope_limit_rad is not None:
         valid &= contact <= config.contact_slope_limit_rad
