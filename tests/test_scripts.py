@@ -118,3 +118,25 @@ def test_exp_dog_crossings_quick(tmp_path):
     row = data["crossings"][0]
     assert row["terrain"] == "flat" and row["reached"] is True and row["planner_invocations"] == 1
     assert (tmp_path / "fig1_6_crossing.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_exp_table3_1_quick(tmp_path):
+    """Issue 7 §2: the Table 3.1 script's --quick mode end to end (two flat starts, both modes)."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / "scripts" / "exp_table3_1.py"), "--quick", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    data = json.loads((tmp_path / "table3_1.json").read_text())
+    runs = data["runs"]
+    assert {r["mode"] for r in runs} == {"sequential", "library"} and len(runs) == 4
+    seq = [r for r in runs if r["mode"] == "sequential"]
+    lib = [r for r in runs if r["mode"] == "library"]
+    assert all(r["reached"] for r in runs)
+    # the library keeps the first start's plan: the second start needs no new plan
+    assert lib[1]["planner_invocations"] == 0 and seq[1]["planner_invocations"] >= 1
+    assert "Thesis sums" in (tmp_path / "table3_1.md").read_text()

@@ -1,0 +1,149 @@
+"""Thesis Table 3.1: sequential execution with replanning against the step library (§3.4.3).
+
+Each part starts from an empty library that accumulates over that part's starts (thesis §3.4.3):
+(a) modular rocks, 5 starts; (b) truncated rocks, 3 starts; (c) slopes, 4 starts; (d) modular
+rocks, 5 starts chosen far apart. Both modes use the same safety monitor, the walking
+disturbances and the same seeds. Per start: planner invocations, execution time, planning time,
+reached, fell; sums with the thesis' numbers beside; ``table3_1.json`` and ``table3_1.md``.
+
+    .venv/bin/python scripts/exp_table3_1.py [--parts a b c d] [--seeds 0 1 2] [--workers 2]
+        [--out docs/results] [--quick]
+
+``--quick``: part (c) with its first two starts, one seed, flat ground, 0.4 m (smoke test).
+**Status**: the rocks crossings do not reach the goal yet (``docs/walking.md``), so parts a, b, d
+measure falls, not the library's benefit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+GOAL_Y = 0.305
+#: part -> (terrain, goal x, starts (x, y, yaw [rad])): similar starts for a-c, far apart for d.
+PARTS = {
+    "a": ("modular_rocks", 2.1, [(0.30, 0.285, 0.0), (0.30, 0.295, 0.0), (0.30, 0.305, 0.0), (0.30, 0.315, 0.0),
+                                 (0.30, 0.325, 0.0)]),
+    "b": ("truncated_rocks", 2.1, [(0.30, 0.295, 0.0), (0.30, 0.305, 0.0), (0.30, 0.315, 0.0)]),
+    "c": ("slopes", 2.1, [(0.30, 0.290, 0.0), (0.30, 0.300, 0.0), (0.30, 0.310, 0.0), (0.30, 0.320, 0.0)]),
+    "d": ("modular_rocks", 2.1, [(0.25, 0.20, 0.0), (0.35, 0.41, 0.0), (0.30, 0.305, 0.0), (0.25, 0.40, 0.0),
+                                 (0.35, 0.21, 0.0)]),
+}
+#: Thesis Table 3.1 sums: (sequential invocations, time [s], library invocations, time [s]).
+THESIS = {"a": (16, 130.9, 7, 122.6), "b": (13, 90.1, 7, 83.4), "c": (20, 98.4, 10, 98.5), "d": (20, 145.4, 11, 119.4)}
+
+
+def _run_part(job: tuple[str, int, bool, str]) -> list[dict]:
+    part, seed, quick, workdir = job
+    from stack.terrain.registry import load_registered_heightmap
+    from stack.walk.run import default_backend_config, run_crossing
+    from stack.walk.step_library import open_library_source
+
+    terrain, goal_x, starts = PARTS[part]
+    if quick:
+        terrain, goal_x, starts = "flat", 0.7, starts[:2]
+    hm = load_registered_heightmap(terrain)
+    rows = []
+    for mode in ("sequential", "library"):
+        lib_path = Path(workdir) / f"table3_1_{part}_seed{seed}.sqlite"
+        if lib_path.exists():
+            lib_path.unlink()
+        for k, start in enumerate(starts):
+            source = None
+            if mode == "library":
+                source = open_library_source(lib_path, heightmap=hm, terrain_name=terrain, goal_xy=(goal_x, GOAL_Y),
+                                             goal_radius_m=0.05)
+            try:
+                summary, _ = run_crossing(hm, start=start, goal_xy=(goal_x, GOAL_Y), seed=seed + 1000 * k,
+                                          backend_config=default_backend_config(seed + 1000 * k,
+                                                                                disturbances=not quick),
+                                          source=source, record=False, terrain_name=terrain)
+            finally:
+                steps = len(source.library) if source is not None else None
+                if source is not None:
+                    source.close()
+            rows.append({"part": part, "terrain": terrain, "mode": mode, "seed": seed, "start_index": k + 1,
+                         "start": list(start), "library_steps": steps, **summary})
+    return rows
+
+
+def _table(rows: list[dict], parts: list[str]) -> tuple[str, dict]:
+    lines, sums = [], {}
+    for part in parts:
+        rs = [r for r in rows if r["part"] == part]
+        if not rs:
+            continue
+        seeds = sorted({r["seed"] for r in rs})
+        lines.append(f"\n### ({part}) {rs[0]['terrain']}\n")
+        lines.append("| seed | start | sequential: invocations | time [s] | planning [s] | result | library: invocations | time [s] | planning [s] | result |")
+        lines.append("| --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | --- |")
+        per_seed = []
+        for seed in seeds:
+            seq = [r for r in rs if r["seed"] == seed and r["mode"] == "sequential"]
+            lib = [r for r in rs if r["seed"] == seed and r["mode"] == "library"]
+            for a, b in zip(seq, lib):
+                lines.append(f"| {seed} | {a['start_index']} | {a['planner_invocations']} | {a['sim_time_s']:.1f} | "
+                             f"{a['planning_time_s']:.2f} | {a['status']} | {b['planner_invocations']} | "
+                             f"{b['sim_time_s']:.1f} | {b['planning_time_s']:.2f} | {b['status']} |")
+            s = {m: {"invocations": sum(r["planner_invocations"] for r in g), "time_s": round(sum(r["sim_time_s"] for r in g), 1),
+                     "planning_s": round(sum(r["planning_time_s"] for r in g), 2), "reached": sum(r["reached"] for r in g),
+                     "falls": sum(r["falls"] for r in g), "starts": len(g)} for m, g in (("sequential", seq), ("library", lib))}
+            per_seed.append(s)
+            lines.append(f"| {seed} | **sum** | **{s['sequential']['invocations']}** | **{s['sequential']['time_s']}** | "
+                         f"{s['sequential']['planning_s']} | {s['sequential']['reached']} reached, {s['sequential']['falls']} falls | "
+                         f"**{s['library']['invocations']}** | **{s['library']['time_s']}** | {s['library']['planning_s']} | "
+                         f"{s['library']['reached']} reached, {s['library']['falls']} falls |")
+        t = THESIS[part]
+        lines.append(f"\nThesis sums: sequential {t[0]} invocations, {t[1]} s; library {t[2]} invocations, {t[3]} s.")
+        sums[part] = per_seed
+    return "\n".join(lines) + "\n", sums
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--parts", nargs="+", default=["a", "b", "c", "d"], choices=sorted(PARTS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
+    parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    if args.workers < 1 or any(s < 0 for s in args.seeds):
+        print("error: --workers must be >= 1 and seeds >= 0", file=sys.stderr)
+        return 2
+    if args.quick:
+        args.parts, args.seeds = ["c"], [0]
+    out = args.out or (ROOT / ("results/table3_1_quick" if args.quick else "docs/results"))
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as workdir:
+        jobs = [(p, s, args.quick, workdir) for p in args.parts for s in args.seeds]
+        if args.workers == 1 or len(jobs) == 1:
+            results = list(map(_run_part, jobs))
+        else:
+            with ProcessPoolExecutor(max_workers=args.workers) as pool:
+                results = list(pool.map(_run_part, jobs))
+    rows = [r for part_rows in results for r in part_rows]
+    text, sums = _table(rows, args.parts)
+    header = (f"# Table 3.1 (thesis §3.4.3): sequential execution vs the step library\n\n"
+              f"`{' '.join(['scripts/exp_table3_1.py', *sys.argv[1:]])}`, {time.strftime('%Y-%m-%d')}, "
+              f"{time.perf_counter() - t0:.0f} s wall. Execution time excludes planning (the robot holds its stance "
+              f"while it plans). Falls are counted, not dropped.\n")
+    (out / "table3_1.md").write_text(header + text)
+    (out / "table3_1.json").write_text(json.dumps({"command": " ".join(sys.argv), "sums": sums, "runs": rows}, indent=1) + "\n")
+    print(header + text)
+    print(f"wrote {out / 'table3_1.md'} and {out / 'table3_1.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
