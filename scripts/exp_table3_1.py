@@ -43,11 +43,11 @@ PARTS = {
 THESIS = {"a": (16, 130.9, 7, 122.6), "b": (13, 90.1, 7, 83.4), "c": (20, 98.4, 10, 98.5), "d": (20, 145.4, 11, 119.4)}
 
 
-def _run_part(job: tuple[str, int, bool, str]) -> list[dict]:
-    part, seed, quick, workdir = job
+def _run_part(job: tuple[str, int, bool, str, float | None]) -> list[dict]:
+    part, seed, quick, workdir, max_distance = job
     from stack.terrain.registry import load_registered_heightmap
     from stack.walk.run import default_backend_config, run_crossing
-    from stack.walk.step_library import open_library_source
+    from stack.walk.step_library import StepLibraryConfig, open_library_source
 
     terrain, goal_x, starts = PARTS[part]
     if quick:
@@ -62,7 +62,7 @@ def _run_part(job: tuple[str, int, bool, str]) -> list[dict]:
             source = None
             if mode == "library":
                 source = open_library_source(lib_path, heightmap=hm, terrain_name=terrain, goal_xy=(goal_x, GOAL_Y),
-                                             goal_radius_m=0.05)
+                                             goal_radius_m=0.05, config=StepLibraryConfig(max_distance_m=max_distance))
             try:
                 summary, _ = run_crossing(hm, start=start, goal_xy=(goal_x, GOAL_Y), seed=seed + 1000 * k,
                                           backend_config=default_backend_config(seed + 1000 * k,
@@ -115,6 +115,8 @@ def main() -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--out", type=Path, default=None)
+    parser.add_argument("--max-distance", type=float, default=None,
+                        help="library steps farther than this (sum of foot distances) [m] are not taken (default: any)")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
     if args.workers < 1 or any(s < 0 for s in args.seeds):
@@ -126,7 +128,7 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as workdir:
-        jobs = [(p, s, args.quick, workdir) for p in args.parts for s in args.seeds]
+        jobs = [(p, s, args.quick, workdir, args.max_distance) for p in args.parts for s in args.seeds]
         if args.workers == 1 or len(jobs) == 1:
             results = list(map(_run_part, jobs))
         else:

@@ -197,3 +197,14 @@ def test_cli_library_mode_reuses_stored_steps_and_refuses_another_goal(capsys, t
     code = main(["dog", "cross", "flat", "--start", "0.3", "0.305", "0", "--goal", "0.6", "0.305", "--library", str(lib)])
     _, err = capsys.readouterr()
     assert code == 2 and "--library" in err
+
+
+def test_max_distance_makes_the_robot_plan_instead_of_taking_a_far_step():
+    rng = np.random.default_rng(6)
+    plan = random_plan(rng, n=4)
+    lib = StepLibrary(StepLibraryConfig(max_distance_m=0.05))
+    lib.add_plan(plan)
+    assert lib.select(plan.stances[0] + 0.005)[0] == 0  # 4 feet x 8.7 mm = 3.5 cm: taken
+    assert lib.select(plan.stances[0] + 0.01) is None  # 4 feet x 17 mm = 6.9 cm: plan instead
+    with pytest.raises(InvalidInputError, match="max_distance_m"):
+        StepLibraryConfig(max_distance_m=0.0)

@@ -156,7 +156,7 @@ class CrossingResult:
 
     Attributes:
         reached: the body centre ended within the goal radius without a fall.
-        status: ``"reached"``, ``"fall"``, ``"no_plan"`` (no plan from the start),
+        status: ``"reached"``, ``"fall"``, ``"no_plan"`` (no plan before the first step),
             ``"stuck"`` (a later plan failed), ``"time_limit"``, ``"invocation_limit"``.
         sim_time_s: execution time (backend time from the first step to the end) [s].
         planner_invocations: every call of the planner, the first included.
@@ -297,7 +297,7 @@ def cross_terrain(
                 recorder.record_plan(time_s=state.time_s, planning_time_s=dt_plan, status=plan.status,
                                      steps=len(plan.legs), reason=replans[-1])
             if not plan.found or len(plan.legs) == 0:
-                status = "no_plan" if invocations == 1 else "stuck"
+                status = "no_plan" if steps == 0 else "stuck"
                 break
             source.add_plan(plan)
             executor.hold()

@@ -65,6 +65,9 @@ class StepLibraryConfig:
         penalty_margin_m: the penalty exceeds the gap to the second-best step by this [m]; 0.005.
         kdtree_min_steps: from this many steps on, the lookup prunes with a kd-tree (exact, see
             :meth:`StepLibrary.nearest`); 512.
+        max_distance_m: *not in the thesis*: a nearest step whose start is farther than this
+            (sum of the four foot distances) [m] is not taken: the robot plans instead; ``None``
+            (default): the thesis' rule, any nearest step that passes the safety monitor.
     """
 
     recent_window: int = 3
@@ -72,6 +75,7 @@ class StepLibraryConfig:
     max_selections: int = 2
     penalty_margin_m: float = 0.005
     kdtree_min_steps: int = 512
+    max_distance_m: float | None = None
 
     def __post_init__(self) -> None:
         for name, low in (("recent_window", 0), ("max_selections", 1), ("kdtree_min_steps", 1)):
@@ -84,6 +88,9 @@ class StepLibraryConfig:
         v = self.penalty_margin_m
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0.0:
             raise InvalidInputError("penalty_margin_m", "must be a positive number [m]", v)
+        v = self.max_distance_m
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0.0):
+            raise InvalidInputError("max_distance_m", "must be a positive number [m] or None", v)
 
 
 class StepLibrary:
@@ -203,6 +210,8 @@ class StepLibrary:
         times, its penalty grows so that from this stance the second-best step wins next time."""
         idx, vals = self.nearest(stance, k=2)
         if len(idx) == 0:
+            return None
+        if self.config.max_distance_m is not None and float(vals[0]) > self.config.max_distance_m:
             return None
         i = int(idx[0])
         slow = self.config.slow_factor if (self.config.recent_window > 0 and i in self.recent) else 1.0
