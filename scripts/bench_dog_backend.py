@@ -39,8 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from stack.dog.backend import COMMAND_PERIOD_S, JointCommand
-from stack.dog.kinematics import foot_positions_in_body, solve_leg_ik
+from stack.dog.gaits import trot_in_place
+from stack.dog.backend import JointCommand
 from stack.dog.pybullet_backend import PyBulletBackendConfig, PyBulletQuadrupedBackend, standing_start
 
 SCENARIOS = ("rocks", "rocks-5mm", "rocks-feet", "flat")
@@ -55,21 +55,6 @@ def cpu_name() -> str:
     except OSError:
         pass
     return platform.processor() or "unknown"
-
-
-def trot_in_place(q_hold: np.ndarray, *, period_s: float = 0.3, lift_m: float = 0.015) -> list[JointCommand]:
-    """One cycle of commands: diagonal pairs lift their feet ``lift_m`` in turn."""
-    feet = foot_positions_in_body(q_hold)
-    n = int(round(period_s / COMMAND_PERIOD_S))
-    out = []
-    for k in range(n):
-        q = q_hold.copy()
-        for leg in range(4):
-            local = (k / n - (0.0 if leg in (0, 3) else 0.5)) % 1.0
-            if local < 0.5:
-                q[3 * leg:3 * leg + 3] = solve_leg_ik(leg, feet[leg] + [0.0, 0.0, lift_m * math.sin(2 * math.pi * local)])
-        out.append(JointCommand.hold(q))
-    return out
 
 
 def make_backend(scenario: str, heightmap: Any) -> PyBulletQuadrupedBackend:

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from stack.dog.gaits import trot_in_place
 from stack.dog.backend import (
     COMMAND_PERIOD_S,
     FALL_BODY_CONTACT,
@@ -44,22 +45,6 @@ def _rocks_heightmap():
     if "rocks_board" not in registry.registered_terrains():  # pragma: no cover
         pytest.skip("terrains/boards/rocks_board.json is not available")
     return registry.load_registered_heightmap("rocks_board")
-
-
-def trot_in_place(q_hold: np.ndarray, *, period_s: float = 0.3, lift_m: float = 0.015) -> list[JointCommand]:
-    """One cycle of a trot in place: diagonal pairs (FL+HR, FR+HL) lift their feet ``lift_m`` in
-    turn (half a sine per half period), from the stance ``q_hold``."""
-    feet = foot_positions_in_body(q_hold)
-    n = int(round(period_s / COMMAND_PERIOD_S))
-    out = []
-    for k in range(n):
-        q = q_hold.copy()
-        for leg in range(4):
-            local = (k / n - (0.0 if leg in (0, 3) else 0.5)) % 1.0
-            if local < 0.5:
-                q[3 * leg:3 * leg + 3] = solve_leg_ik(leg, feet[leg] + [0.0, 0.0, lift_m * math.sin(2 * math.pi * local)])
-        out.append(JointCommand.hold(q))
-    return out
 
 
 def hold_for(backend: QuadrupedBackend, command: JointCommand, seconds: float) -> tuple[QuadrupedState, float]:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from stack._pybullet import pybullet as p
+from stack.dog.gaits import trot_in_place
 from stack.dog.backend import JointCommand
 from stack.dog.kinematics import foot_positions_in_body, solve_leg_ik
 from stack.dog.model import PARAMETERS as P
@@ -31,20 +32,6 @@ def _rocks():
     if "rocks_board" not in registry.registered_terrains():  # pragma: no cover
         pytest.skip("rocks_board is not registered")
     return registry.load_registered_heightmap("rocks_board")
-
-
-def _trot(q_hold: np.ndarray, n: int = 30, lift_m: float = 0.015) -> list[JointCommand]:
-    """A trot in place (diagonal pairs lift ``lift_m`` in turn), one cycle of ``n`` commands."""
-    feet = foot_positions_in_body(q_hold)
-    out = []
-    for k in range(n):
-        q = q_hold.copy()
-        for leg in range(4):
-            local = (k / n - (0.0 if leg in (0, 3) else 0.5)) % 1.0
-            if local < 0.5:
-                q[3 * leg:3 * leg + 3] = solve_leg_ik(leg, feet[leg] + [0.0, 0.0, lift_m * math.sin(2 * math.pi * local)])
-        out.append(JointCommand.hold(q))
-    return out
 
 
 def _run(backend: PyBulletQuadrupedBackend, commands: list[JointCommand], steps: int) -> np.ndarray:
@@ -291,7 +278,7 @@ def test_same_seed_same_trajectories_with_every_disturbance():
     runs = []
     for _ in range(2):
         with PyBulletQuadrupedBackend(rocks, cfg) as backend:
-            cmds = _trot(backend.state().truth.joint_angles_rad.copy())
+            cmds = trot_in_place(backend.state().truth.joint_angles_rad.copy())
             first = _run(backend, cmds, 120)
             backend.reset(seed=5)
             again = _run(backend, cmds, 120)
@@ -301,7 +288,7 @@ def test_same_seed_same_trajectories_with_every_disturbance():
     assert np.array_equal(a, a2)  # reset(seed) reproduces the constructor's run
     assert la.sum() > 0  # the placement noise was active
     with PyBulletQuadrupedBackend(rocks, dataclasses.replace(cfg, seed=6)) as other:
-        c = _run(other, _trot(other.state().truth.joint_angles_rad.copy()), 120)
+        c = _run(other, trot_in_place(other.state().truth.joint_angles_rad.copy()), 120)
     assert not np.array_equal(a, c)
 
 

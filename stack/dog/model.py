@@ -37,6 +37,7 @@ import numpy as np
 from stack.errors import InvalidInputError
 
 __all__ = [
+    "slerp_quaternion_xyzw",
     "LEG_NAMES",
     "JOINT_KINDS",
     "JOINT_NAMES",
@@ -348,6 +349,26 @@ def rotation_from_quaternion_xyzw(quaternion_xyzw: Any) -> np.ndarray:
         np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], axis=-1),
         np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], axis=-1),
     ], axis=-2)
+
+
+def slerp_quaternion_xyzw(q0: Any, q1: Any, fraction: float) -> np.ndarray:
+    """Spherical linear interpolation of unit quaternions (x, y, z, w) along the shorter arc:
+    ``fraction = 0`` gives ``q0``, ``1`` gives ``q1`` (up to sign); normalised."""
+    a = np.asarray(q0, dtype=np.float64)
+    b = np.asarray(q1, dtype=np.float64)
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    dot = float(a @ b)
+    if dot < 0.0:
+        b, dot = -b, -dot
+    f = float(fraction)
+    if dot > 1.0 - 1e-12:
+        q = a + f * (b - a)
+    else:
+        theta = math.acos(min(1.0, dot))
+        st = math.sin(theta)
+        q = (math.sin((1.0 - f) * theta) / st) * a + (math.sin(f * theta) / st) * b
+    return q / np.linalg.norm(q)
 
 
 def quaternion_xyzw_from_rotation(rotation: Any) -> np.ndarray:

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from stack.dog.kinematics import foot_positions_in_body
-from stack.dog.model import COMMAND_RATE_HZ, NUM_JOINTS, PARAMETERS, BodyPose, DogParameters, as_joint_angles
+from stack.dog.model import COMMAND_RATE_HZ, NUM_JOINTS, PARAMETERS, BodyPose, DogParameters, as_joint_angles, slerp_quaternion_xyzw
 from stack.errors import InvalidInputError
 
 __all__ = [
@@ -96,24 +96,6 @@ def _check_number(value: Any, name: str, *, low: float, high: float = math.inf, 
     if value < low or (low_open and value == low) or value > high:
         bound = f"{'>' if low_open else '>='} {low}" + ("" if high == math.inf else f" and <= {high}")
         raise InvalidInputError(name, f"must be {bound}", value)
-
-
-def slerp_quaternion_xyzw(q0: Any, q1: Any, weight: float) -> np.ndarray:
-    """Spherical interpolation of unit quaternions (x, y, z, w) along the shorter arc:
-    ``weight = 0`` gives ``q0``, ``1`` gives ``q1`` (up to sign)."""
-    a = np.asarray(q0, dtype=np.float64)
-    b = np.asarray(q1, dtype=np.float64)
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    dot = float(a @ b)
-    if dot < 0.0:
-        b, dot = -b, -dot
-    if dot > 0.9995:  # nearly parallel: normalised lerp (error < 1e-7)
-        q = a + weight * (b - a)
-        return q / np.linalg.norm(q)
-    theta = math.acos(min(dot, 1.0))
-    s = math.sin(theta)
-    return (math.sin((1.0 - weight) * theta) / s) * a + (math.sin(weight * theta) / s) * b
 
 
 def _rotation_from_unit_quaternion(q: np.ndarray) -> np.ndarray:

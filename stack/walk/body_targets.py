@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from stack.dog.model import PARAMETERS, BodyPose, leg_index
+from stack.dog.model import PARAMETERS, BodyPose, leg_index, slerp_quaternion_xyzw
 from stack.errors import InvalidInputError
 from stack.terrain.heightmap import Heightmap
 from stack.walk.stance import (
@@ -211,23 +211,7 @@ def body_rotation_from_feet(stance: Any, leg: Any) -> np.ndarray:
     return np.column_stack([x, y, z])
 
 
-def slerp_xyzw(q0: Any, q1: Any, fraction: float) -> np.ndarray:
-    """Spherical linear interpolation of unit quaternions (x, y, z, w) along the shorter arc."""
-    a = np.asarray(q0, dtype=np.float64)
-    b = np.asarray(q1, dtype=np.float64)
-    a = a / np.linalg.norm(a)
-    b = b / np.linalg.norm(b)
-    dot = float(a @ b)
-    if dot < 0.0:
-        b, dot = -b, -dot
-    f = float(fraction)
-    if dot > 1.0 - 1e-12:
-        q = a + f * (b - a)
-    else:
-        theta = math.acos(min(1.0, dot))
-        st = math.sin(theta)
-        q = (math.sin((1.0 - f) * theta) / st) * a + (math.sin(f * theta) / st) * b
-    return q / np.linalg.norm(q)
+slerp_xyzw = slerp_quaternion_xyzw  # spherical interpolation (x, y, z, w), stack.dog.model
 
 
 def rotation_angle_rad(q0: Any, q1: Any) -> float:
