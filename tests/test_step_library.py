@@ -208,3 +208,34 @@ def test_max_distance_makes_the_robot_plan_instead_of_taking_a_far_step():
     assert lib.select(plan.stances[0] + 0.01) is None  # 4 feet x 17 mm = 6.9 cm: plan instead
     with pytest.raises(InvalidInputError, match="max_distance_m"):
         StepLibraryConfig(max_distance_m=0.0)
+
+
+def test_only_executed_steps_count_for_the_experience_rules():
+    rng = np.random.default_rng(7)
+    src = LibrarySource()
+    src.add_plan(random_plan(rng, n=4))
+    stance = src.library.stances[1]
+    for _ in range(5):  # selected, then refused by the safety monitor: never taken
+        step = src.next_step(stance, 3)
+        src.rejected(step)
+    assert src.library.counts.sum() == 0 and src.library.penalties.sum() == 0
+    step = src.next_step(stance, 3)
+    src.step_done(step, "done")
+    assert src.library.counts[1] == 1 and list(src.library.recent) == [1]
+    assert src.next_step(stance, 3).slow_factor == 1.5  # selected again while among the recent steps
+
+
+def test_max_foot_distance_excludes_steps_with_one_foot_far_off():
+    lib = StepLibrary(StepLibraryConfig(max_foot_distance_m=0.03))
+    near_sum = STAND.copy()
+    near_sum[0] += [0.05, 0.0, 0.0]  # one foot 5 cm off: sum 5 cm
+    spread = STAND + [0.02, 0.0, 0.0]  # every foot 2 cm off: sum 8 cm
+    lib.add_steps(np.stack([near_sum, spread]), [0, 3], [[0.2, 0.1, 0.0], [0.0, -0.1, 0.0]])
+    assert lib.select(STAND)[0] == 1  # the thesis' sum alone would take step 0
+    assert StepLibrary().add_steps(np.stack([near_sum, spread]), [0, 3], np.zeros((2, 3))) is not None
+    plain = StepLibrary()
+    plain.add_steps(np.stack([near_sum, spread]), [0, 3], np.zeros((2, 3)))
+    assert plain.select(STAND)[0] == 0
+    far = StepLibrary(StepLibraryConfig(max_foot_distance_m=0.01))
+    far.add_steps(np.stack([near_sum, spread]), [0, 3], np.zeros((2, 3)))
+    assert far.select(STAND) is None  # nothing close enough: plan

@@ -264,3 +264,13 @@ def test_resampling_keeps_the_surface():
     assert coarse.resolution_m == 0.02 and coarse.nx == 20 and coarse.ny == 15
     pts = np.random.default_rng(2).uniform([-0.19, 0.31], [0.17, 0.57], (100, 2))
     assert np.abs(coarse.height_at(pts) - hm.height_at(pts)).max() < 1e-12
+
+
+def test_time_and_bool_dtypes_are_not_numbers():
+    """numpy counts timedelta64 as an integer subtype: a NaT resolution must still be refused
+    with the one-line error (found by the property test above)."""
+    from stack.terrain.heightmap import TerrainFormatError, heightmap_from_arrays
+
+    for bad in (np.array("NaT", dtype="timedelta64[Y]"), np.array(True), np.array("2026-01-01", dtype="datetime64[D]")):
+        with pytest.raises(TerrainFormatError, match="resolution: must hold real numbers"):
+            heightmap_from_arrays(np.zeros((2, 2)), bad, np.zeros(2))

@@ -283,7 +283,9 @@ def _real_array(value: Any, field: str, source: str) -> np.ndarray:
         array = np.asarray(value)
     except Exception:  # noqa: BLE001 - anything array-like that numpy rejects
         raise _fail(field, "must be a numeric array", type(value).__name__, source) from None
-    if array.dtype == np.bool_ or not (np.issubdtype(array.dtype, np.integer) or np.issubdtype(array.dtype, np.floating)):
+    # dtype kinds: signed / unsigned integers and floats only (numpy counts timedelta64 as an
+    # integer subtype, and bool is excluded on purpose)
+    if array.dtype.kind not in "iuf":
         raise _fail(field, f"must hold real numbers, not dtype {array.dtype}", None, source)
     return array
 

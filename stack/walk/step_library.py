@@ -68,6 +68,10 @@ class StepLibraryConfig:
         max_distance_m: *not in the thesis*: a nearest step whose start is farther than this
             (sum of the four foot distances) [m] is not taken: the robot plans instead; ``None``
             (default): the thesis' rule, any nearest step that passes the safety monitor.
+        max_foot_distance_m: *not in the thesis*: only steps whose start has every foot within
+            this of the current one [m] are candidates (the sum of distances lets a step whose
+            start assumes one foot already moved win when the others match well); ``None``
+            (default): no such limit.
     """
 
     recent_window: int = 3
@@ -76,6 +80,7 @@ class StepLibraryConfig:
     penalty_margin_m: float = 0.005
     kdtree_min_steps: int = 512
     max_distance_m: float | None = None
+    max_foot_distance_m: float | None = None
 
     def __post_init__(self) -> None:
         for name, low in (("recent_window", 0), ("max_selections", 1), ("kdtree_min_steps", 1)):
@@ -88,6 +93,9 @@ class StepLibraryConfig:
         v = self.penalty_margin_m
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0.0:
             raise InvalidInputError("penalty_margin_m", "must be a positive number [m]", v)
+        v = self.max_foot_distance_m
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0.0):
+            raise InvalidInputError("max_foot_distance_m", "must be a positive number [m] or None", v)
         v = self.max_distance_m
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0.0):
             raise InvalidInputError("max_distance_m", "must be a positive number [m] or None", v)
@@ -113,6 +121,7 @@ class StepLibrary:
         self.penalties = np.zeros(0)
         self._tree = None
         self._tree_n = 0
+        self._last_gap: float | None = None
         self.new_trial()
 
     def __len__(self) -> int:
@@ -158,8 +167,14 @@ class StepLibrary:
 
     # ------------------------------------------------------------------ lookup
     def distances(self, stance: Any) -> np.ndarray:
-        """``(N,)`` lookup values: sum of foot distances [m] plus each step's penalty."""
-        return stance_distances(self.stances, stance) + self.penalties
+        """``(N,)`` lookup values: sum of foot distances [m] plus each step's penalty (``inf`` for
+        steps with a foot farther than ``max_foot_distance_m``)."""
+        d = self.stances - np.asarray(stance, dtype=np.float64)[None]
+        per_foot = np.sqrt(np.einsum("nfk,nfk->nf", d, d))
+        values = per_foot.sum(axis=1) + self.penalties
+        if self.config.max_foot_distance_m is not None:
+            values = np.where(per_foot.max(axis=1) <= self.config.max_foot_distance_m, values, np.inf)
+        return values
 
     def nearest(self, stance: Any, k: int = 2) -> tuple[np.ndarray, np.ndarray]:
         """The ``k`` best steps from ``stance``: ``(indices, values)``, values ascending, ties to
@@ -172,7 +187,7 @@ class StepLibrary:
         if n == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         k = min(k, n)
-        if n < self.config.kdtree_min_steps:
+        if n < self.config.kdtree_min_steps or self.config.max_foot_distance_m is not None:
             values = self.distances(s)
             order = np.lexsort((np.arange(n), values))[:k]
             return order, values[order]
@@ -203,23 +218,35 @@ class StepLibrary:
         self.penalties = np.zeros(len(self))
         self.recent: deque[int] = deque(maxlen=max(1, self.config.recent_window))
 
-    def select(self, stance: Any) -> tuple[int, float, float] | None:
+    def select(self, stance: Any, *, record: bool = True) -> tuple[int, float, float] | None:
         """Select the step to take from ``stance``: ``(index, slow_factor, value)`` or None when the
-        library is empty. Applies the experience rules: slowed down if the step is among the last
-        ``recent_window`` steps taken; once it has been selected more than ``max_selections``
-        times, its penalty grows so that from this stance the second-best step wins next time."""
+        library is empty (or the nearest step is beyond ``max_distance_m``). The step is slowed
+        down if it is among the last ``recent_window`` steps taken. ``record``: count it as taken
+        now (:meth:`record_taken`); the crossing's source records a step only once it has passed
+        the safety monitor and been executed."""
         idx, vals = self.nearest(stance, k=2)
         if len(idx) == 0:
+            return None
+        if not np.isfinite(vals[0]):
             return None
         if self.config.max_distance_m is not None and float(vals[0]) > self.config.max_distance_m:
             return None
         i = int(idx[0])
         slow = self.config.slow_factor if (self.config.recent_window > 0 and i in self.recent) else 1.0
-        self.counts[i] += 1
-        if self.counts[i] > self.config.max_selections and len(idx) > 1:
-            self.penalties[i] += float(vals[1] - vals[0]) + self.config.penalty_margin_m
-        self.recent.append(i)
+        self._last_gap = float(vals[1] - vals[0]) if len(idx) > 1 and np.isfinite(vals[1]) else None
+        if record:
+            self.record_taken(i, self._last_gap)
         return i, slow, float(vals[0])
+
+    def record_taken(self, index: int, gap_m: float | None) -> None:
+        """Step ``index`` was taken: count it, remember it among the recent steps, and once it has
+        been taken more than ``max_selections`` times in this trial add a penalty of ``gap_m``
+        (its lead over the second-best step at the stance it was selected from) plus
+        ``penalty_margin_m``, so that from there the second-best step wins next time (§3.4.2)."""
+        self.counts[index] += 1
+        if self.counts[index] > self.config.max_selections and gap_m is not None:
+            self.penalties[index] += gap_m + self.config.penalty_margin_m
+        self.recent.append(int(index))
 
     def step(self, index: int) -> PlannedStep:
         nt = self.next_targets[index]
@@ -244,15 +271,24 @@ class LibrarySource(StepSource):
         self.goal = dict(goal) if goal is not None else {}
         self.selections: list[int] = []
         self.plans_added = 0
+        self._pending: tuple[int, float | None] | None = None
 
     def next_step(self, stance: np.ndarray, expected_leg: int) -> PlannedStep | None:
-        got = self.library.select(stance)
+        got = self.library.select(stance, record=False)
         if got is None:
             return None
         i, slow, _ = got
+        self._pending = (i, self.library._last_gap)
         self.selections.append(i)
         st = self.library.step(i)
         return PlannedStep(leg=st.leg, target=st.target, next_target=st.next_target, key=i, slow_factor=slow)
+
+    def step_done(self, step: PlannedStep, outcome: str) -> None:
+        """An executed step counts as taken (a step the safety monitor rejected does not)."""
+        pending = getattr(self, "_pending", None)
+        if pending is not None and pending[0] == step.key:
+            self.library.record_taken(*pending)
+        self._pending = None
 
     def add_plan(self, plan: Any) -> None:
         bids = None
