@@ -43,8 +43,8 @@ PARTS = {
 THESIS = {"a": (16, 130.9, 7, 122.6), "b": (13, 90.1, 7, 83.4), "c": (20, 98.4, 10, 98.5), "d": (20, 145.4, 11, 119.4)}
 
 
-def _run_part(job: tuple[str, int, bool, str, float | None, float | None]) -> list[dict]:
-    part, seed, quick, workdir, max_distance, max_foot = job
+def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float]) -> list[dict]:
+    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch = job
     from stack.terrain.registry import load_registered_heightmap
     from stack.walk.run import default_backend_config, run_crossing
     from stack.walk.step_library import StepLibraryConfig, open_library_source
@@ -63,7 +63,8 @@ def _run_part(job: tuple[str, int, bool, str, float | None, float | None]) -> li
             if mode == "library":
                 source = open_library_source(lib_path, heightmap=hm, terrain_name=terrain, goal_xy=(goal_x, GOAL_Y),
                                              goal_radius_m=0.05, config=StepLibraryConfig(max_distance_m=max_distance,
-                                                                                      max_foot_distance_m=max_foot))
+                                                                                      max_foot_distance_m=max_foot,
+                                                                                      gait_mismatch_m=gait_mismatch))
             try:
                 summary, _ = run_crossing(hm, start=start, goal_xy=(goal_x, GOAL_Y), seed=seed + 1000 * k,
                                           backend_config=default_backend_config(seed + 1000 * k,
@@ -120,6 +121,8 @@ def main() -> int:
                         help="library steps farther than this (sum of foot distances) [m] are not taken (default: any)")
     parser.add_argument("--max-foot-distance", type=float, default=None,
                         help="only library steps with every foot within this of the current stance [m] (default: any)")
+    parser.add_argument("--gait-mismatch", type=float, default=0.0,
+                        help="added to the distance of library steps of another leg than the gait's next [m] (default 0)")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
     if args.workers < 1 or any(s < 0 for s in args.seeds):
@@ -131,8 +134,8 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as workdir:
-        jobs = [(p, s, args.quick, workdir, args.max_distance, args.max_foot_distance) for p in args.parts
-                for s in args.seeds]
+        jobs = [(p, s, args.quick, workdir, args.max_distance, args.max_foot_distance, args.gait_mismatch)
+                for p in args.parts for s in args.seeds]
         if args.workers == 1 or len(jobs) == 1:
             results = list(map(_run_part, jobs))
         else:

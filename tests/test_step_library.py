@@ -239,3 +239,15 @@ def test_max_foot_distance_excludes_steps_with_one_foot_far_off():
     far = StepLibrary(StepLibraryConfig(max_foot_distance_m=0.01))
     far.add_steps(np.stack([near_sum, spread]), [0, 3], np.zeros((2, 3)))
     assert far.select(STAND) is None  # nothing close enough: plan
+
+
+def test_gait_mismatch_prefers_the_expected_leg_unless_another_is_much_nearer():
+    lib = StepLibrary(StepLibraryConfig(gait_mismatch_m=0.05))
+    a = STAND + [0.01, 0.0, 0.0]  # 4 cm summed, leg FL
+    b = STAND + [0.002, 0.0, 0.0]  # 0.8 cm summed, leg HR
+    lib.add_steps(np.stack([a, b]), [0, 3], np.zeros((2, 3)))
+    assert lib.select(STAND, expected_leg=0)[0] == 0  # 4 cm < 0.8 + 5 cm
+    assert lib.select(STAND, expected_leg=3)[0] == 1
+    assert lib.select(STAND)[0] == 1  # without a gait phase: the thesis' lookup
+    with pytest.raises(InvalidInputError, match="gait_mismatch_m"):
+        StepLibraryConfig(gait_mismatch_m=-1.0)

@@ -111,6 +111,10 @@ class CrossingConfig:
         max_planner_invocations: planner calls after which the crossing is given up; 40.
         reach_check: check before each step that every foot of the step is reachable from its
             body targets (the IK of appendix A.1); True.
+        dead_end_check: *our addition* to the monitor: a step is refused (``"dead_end"``) when
+            from the stance after it no leg has a valid next step under the monitor's rules (the
+            planner then fails at once); False (off: on the slopes' Table 3.1 part it changed
+            nothing, the stance the robot actually reaches differs from the planned one).
         safety: the safety monitor's rules (thesis §3.4.1: in-circles >= 4 cm, diagonals <= 36 cm).
         plan_safety: the stricter rules the planner plans with (in-circles >= 4.2 cm, diagonals
             <= 33 cm), so that a plan's later steps survive the slips and rolling feet of execution
@@ -129,6 +133,7 @@ class CrossingConfig:
     max_sim_time_s: float = 180.0
     max_planner_invocations: int = 40
     reach_check: bool = True
+    dead_end_check: bool = False
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     plan_safety: SafetyConfig = field(default_factory=lambda: SafetyConfig(min_incircle_radius_m=0.042,
                                                                          max_diagonal_distance_m=0.33))
@@ -347,6 +352,12 @@ def _unsafe_reason(stance: np.ndarray, step: PlannedStep, config: CrossingConfig
     verdict = check_step(stance, step.leg, step.target, config.safety)
     if not verdict.safe:
         return verdict.reason, None
+    if config.dead_end_check:
+        after = stance.copy()
+        after[step.leg] = step.target
+        nxt = next_leg(step.leg, config.safety.gait_order)
+        if not any(bool(np.any(model.candidates(after, leg)[2])) for leg in (nxt, *[g for g in range(4) if g != nxt])):
+            return "dead_end", None
     if not config.reach_check:
         return "", None
     try:

@@ -72,6 +72,8 @@ class StepLibraryConfig:
             this of the current one [m] are candidates (the sum of distances lets a step whose
             start assumes one foot already moved win when the others match well); ``None``
             (default): no such limit.
+        gait_mismatch_m: *not in the thesis*: added to the distance of steps whose flight leg is
+            not the one the gait sequence expects next [m]; 0 (default: the thesis' lookup).
     """
 
     recent_window: int = 3
@@ -81,6 +83,7 @@ class StepLibraryConfig:
     kdtree_min_steps: int = 512
     max_distance_m: float | None = None
     max_foot_distance_m: float | None = None
+    gait_mismatch_m: float = 0.0
 
     def __post_init__(self) -> None:
         for name, low in (("recent_window", 0), ("max_selections", 1), ("kdtree_min_steps", 1)):
@@ -93,6 +96,9 @@ class StepLibraryConfig:
         v = self.penalty_margin_m
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0.0:
             raise InvalidInputError("penalty_margin_m", "must be a positive number [m]", v)
+        v = self.gait_mismatch_m
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0.0:
+            raise InvalidInputError("gait_mismatch_m", "must be a number >= 0 [m]", v)
         v = self.max_foot_distance_m
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0.0):
             raise InvalidInputError("max_foot_distance_m", "must be a positive number [m] or None", v)
@@ -166,7 +172,7 @@ class StepLibrary:
                               behavior_ids=behavior_ids)
 
     # ------------------------------------------------------------------ lookup
-    def distances(self, stance: Any) -> np.ndarray:
+    def distances(self, stance: Any, expected_leg: int | None = None) -> np.ndarray:
         """``(N,)`` lookup values: sum of foot distances [m] plus each step's penalty (``inf`` for
         steps with a foot farther than ``max_foot_distance_m``)."""
         d = self.stances - np.asarray(stance, dtype=np.float64)[None]
@@ -174,9 +180,11 @@ class StepLibrary:
         values = per_foot.sum(axis=1) + self.penalties
         if self.config.max_foot_distance_m is not None:
             values = np.where(per_foot.max(axis=1) <= self.config.max_foot_distance_m, values, np.inf)
+        if expected_leg is not None and self.config.gait_mismatch_m > 0.0:
+            values = values + np.where(self.legs == int(expected_leg), 0.0, self.config.gait_mismatch_m)
         return values
 
-    def nearest(self, stance: Any, k: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    def nearest(self, stance: Any, k: int = 2, expected_leg: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The ``k`` best steps from ``stance``: ``(indices, values)``, values ascending, ties to
         the lower index. Exact: with a kd-tree over the 12-D stances (from ``kdtree_min_steps``
         steps), since the sum of the four foot distances is at least the 12-D Euclidean distance
@@ -187,8 +195,9 @@ class StepLibrary:
         if n == 0:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         k = min(k, n)
-        if n < self.config.kdtree_min_steps or self.config.max_foot_distance_m is not None:
-            values = self.distances(s)
+        if (n < self.config.kdtree_min_steps or self.config.max_foot_distance_m is not None
+                or (expected_leg is not None and self.config.gait_mismatch_m > 0.0)):
+            values = self.distances(s, expected_leg)
             order = np.lexsort((np.arange(n), values))[:k]
             return order, values[order]
         tree = self._kdtree()
@@ -218,13 +227,13 @@ class StepLibrary:
         self.penalties = np.zeros(len(self))
         self.recent: deque[int] = deque(maxlen=max(1, self.config.recent_window))
 
-    def select(self, stance: Any, *, record: bool = True) -> tuple[int, float, float] | None:
+    def select(self, stance: Any, *, record: bool = True, expected_leg: int | None = None) -> tuple[int, float, float] | None:
         """Select the step to take from ``stance``: ``(index, slow_factor, value)`` or None when the
         library is empty (or the nearest step is beyond ``max_distance_m``). The step is slowed
         down if it is among the last ``recent_window`` steps taken. ``record``: count it as taken
         now (:meth:`record_taken`); the crossing's source records a step only once it has passed
         the safety monitor and been executed."""
-        idx, vals = self.nearest(stance, k=2)
+        idx, vals = self.nearest(stance, k=2, expected_leg=expected_leg)
         if len(idx) == 0:
             return None
         if not np.isfinite(vals[0]):
@@ -274,7 +283,7 @@ class LibrarySource(StepSource):
         self._pending: tuple[int, float | None] | None = None
 
     def next_step(self, stance: np.ndarray, expected_leg: int) -> PlannedStep | None:
-        got = self.library.select(stance, record=False)
+        got = self.library.select(stance, record=False, expected_leg=expected_leg)
         if got is None:
             return None
         i, slow, _ = got
