@@ -91,3 +91,29 @@ def test_no_plan_from_the_start_is_exit_3_with_the_same_json(capsys, tmp_path):
     r = json.loads(out)
     assert FIELDS <= set(r) and r["reached"] is False and r["status"] == "no_plan"
     assert r["planner_invocations"] == 1 and r["steps"] == 0 and r["sim_time_s"] == 0.0
+
+
+def test_dead_end_check_passes_ordinary_steps():
+    """CrossingConfig.dead_end_check (off by default): ordinary steps pass it, a trap step is
+    refused (by the rules or the check), and a flat crossing with it on still needs one plan."""
+    from stack.terrain.registry import load_registered_heightmap
+    from stack.walk.crossing import CrossingConfig, PlannedStep, _unsafe_reason
+    from stack.walk.footholds import LittleDogFootstepModel
+
+    hm = load_registered_heightmap("flat")
+    model = LittleDogFootstepModel(hm, (1.5, 0.305))
+    stance = np.array([[0.3667, 0.385, 0.0103], [0.3667, 0.225, 0.0103], [0.2333, 0.385, 0.0103], [0.2333, 0.225, 0.0103]])
+    cfg = CrossingConfig(dead_end_check=True, reach_check=False)
+    ok = PlannedStep(leg=0, target=stance[0] + [0.06, 0.0, 0.0])
+    assert _unsafe_reason(stance, ok, cfg, model, None) == ("", None)
+    # FL onto the FR-HR side line: the rules of this step hold (its support triangle is FR-HL-HR),
+    # but afterwards every leg's support triangle is degenerate or tiny
+    trap = PlannedStep(leg=0, target=np.array([0.30, 0.305, 0.0103]))
+    reason, _ = _unsafe_reason(stance, trap, cfg, model, None)
+    assert reason in ("dead_end", "next_incircle", "incircle")
+    from stack.walk.run import run_crossing
+
+    summary, _ = run_crossing(hm, start=(0.3, 0.305, 0.0), goal_xy=(0.6, 0.305), config=CrossingConfig(dead_end_check=True),
+                              backend_config=__import__("stack.walk.run", fromlist=["x"]).default_backend_config(0, disturbances=False),
+                              record=False)
+    assert summary["reached"] and summary["planner_invocations"] == 1
