@@ -10,7 +10,16 @@ from typing import Any, Mapping
 
 from stack.errors import InvalidInputError
 
-__all__ = ["DocumentContext", "json_type", "read_json_file"]
+__all__ = ["DocumentContext", "canonical_sha256", "json_type", "read_json_file"]
+
+
+def canonical_sha256(document: Any) -> str:
+    """SHA-256 of a document's canonical JSON (sorted keys, no spaces): a content hash that does
+    not depend on file formatting."""
+    import hashlib
+
+    canonical = json.dumps(document, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
 
 
 def json_type(value: Any) -> str:

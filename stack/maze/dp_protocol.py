@@ -21,8 +21,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
-import tempfile
 import time
 import zipfile
 from dataclasses import dataclass
@@ -39,6 +37,7 @@ from planners.dp import (
     RegularGrid,
     greedy_policy,
 )
+from stack._files import write_npz_atomic
 from stack.errors import InvalidInputError
 from stack.maze.dp import TRIAL_MAX_STEPS, MazeDP, MazeDPConfig, TrialResult, build_maze_dp
 from stack.maze.layout import Maze
@@ -403,30 +402,8 @@ def _load(path: Path, key: str, n: int) -> tuple[dict[str, np.ndarray], dict]:
 
 
 def _write_atomic(path: Path, key: str, arrays: dict[str, np.ndarray], meta: dict) -> None:
-    """Write to a temporary file in the same directory, fsync, then rename over ``path``: a
-    reader sees the old file or the complete new one, never a partial one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, key=np.array(key), meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    try:  # make the rename itself durable (best effort; not every file system supports it)
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
+    """The solution archive, written atomically (:func:`stack._files.write_npz_atomic`)."""
+    write_npz_atomic(path, compressed=False, key=np.array(key), meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
 
 
 def solve_value_iteration(

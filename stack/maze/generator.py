@@ -29,6 +29,7 @@ import numpy as np
 from scipy import ndimage
 
 from planners.grid_search import distance_field, shortest_grid_path
+from stack._files import write_text_atomic
 from stack.errors import InvalidInputError, NoSolutionError
 from stack.maze.geometry import MazeGeometry, OccupancyGrid
 from stack.maze.layout import (
@@ -861,8 +862,5 @@ def generate_pool(
                 (out_dir / n).unlink()
     out_dir.mkdir(parents=True, exist_ok=True)
     for n, text in files.items():
-        target = out_dir / n
-        tmp = target.with_name(n + ".tmp")
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(target)
+        write_text_atomic(out_dir / n, text)
     return [out_dir / e["file"] for e in entries]

@@ -7,7 +7,6 @@ is its full width, with rounded ends. See ``docs/maze_format.md``.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -16,7 +15,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from stack._jsondoc import DocumentContext, json_type, read_json_file
+from stack._files import write_text_atomic
+from stack._jsondoc import DocumentContext, canonical_sha256, json_type, read_json_file
 from stack.errors import MazeFormatError
 
 __all__ = [
@@ -124,8 +124,7 @@ class Maze:
 
     def content_hash(self) -> str:
         """SHA-256 of the canonical JSON of the layout (independent of file formatting)."""
-        canonical = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+        return canonical_sha256(self.to_dict())
 
     def summary(self) -> str:
         return f"{self.name} ({len(self.walls)} walls, {len(self.holes)} holes)"
@@ -300,9 +299,4 @@ def maze_to_dict(maze: Maze) -> dict[str, Any]:
 
 def save_maze(maze: Maze, path: str | Path) -> Path:
     """Write a maze as ``stack-maze/1`` JSON (atomically: temp file then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(maze.to_json(), encoding="utf-8")
-    tmp.replace(path)
-    return path
+    return write_text_atomic(path, maze.to_json())

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stack._files import write_npz_atomic
 from stack.errors import InvalidInputError
 
 __all__ = ["TRACE_FORMAT", "Trace", "save_trace", "load_trace"]
@@ -101,10 +102,7 @@ def save_trace(trace: Trace, path: str | Path) -> Path:
         payload["observations"] = trace.observations
     if trace.action_origins is not None:
         payload["action_origins"] = trace.action_origins
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez_compressed(tmp, **payload)
-    tmp.replace(path)
-    return path
+    return write_npz_atomic(path, **payload)
 
 
 def load_trace(path: str | Path) -> Trace:

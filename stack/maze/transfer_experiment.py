@@ -25,8 +25,6 @@ import dataclasses
 import hashlib
 import io
 import json
-import os
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +32,7 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
+from stack._files import write_bytes_atomic
 from stack.errors import InvalidInputError
 from stack.maze.dp import DPGridConfig, MazeDP, MazeDPConfig, build_maze_dp
 from stack.maze.dp_protocol import ProtocolConfig, ProtocolResult, ViSolution, run_protocol, solve_value_iteration
@@ -95,22 +94,7 @@ def _digest(text: str, n: int = 16) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()[:n]
 
 
-def _write_atomic(path: Path, data: bytes) -> None:
-    """Write to a temporary file beside ``path``, fsync, rename over it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+_write_atomic = write_bytes_atomic  # stack._files
 
 
 # =============================================================================== pools

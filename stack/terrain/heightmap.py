@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from stack._files import write_npz_atomic
 from stack.errors import InvalidInputError
 
 __all__ = [
@@ -401,16 +402,10 @@ def save_heightmap(heightmap: Heightmap, path: str | Path) -> Path:
     Keys: ``heights`` (float64 ``(ny, nx)``), ``resolution`` (0-d), ``origin`` (``(2,)``) and
     ``name`` (0-d string, optional for readers).
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as handle:
-        np.savez_compressed(
-            handle,
-            heights=np.asarray(heightmap.heights_m, dtype=np.float64),
-            resolution=np.float64(heightmap.resolution_m),
-            origin=np.asarray(heightmap.origin_in_world, dtype=np.float64),
-            name=np.str_(heightmap.name),
-        )
-    tmp.replace(path)
-    return path
+    return write_npz_atomic(
+        path,
+        heights=np.asarray(heightmap.heights_m, dtype=np.float64),
+        resolution=np.float64(heightmap.resolution_m),
+        origin=np.asarray(heightmap.origin_in_world, dtype=np.float64),
+        name=np.str_(heightmap.name),
+    )

@@ -15,7 +15,6 @@ where they overlap); cells no board covers get the spec's ``floor`` height.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from dataclasses import dataclass, field, fields
@@ -24,7 +23,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from stack._jsondoc import DocumentContext, json_type, read_json_file
+from stack._files import write_text_atomic
+from stack._jsondoc import DocumentContext, canonical_sha256, json_type, read_json_file
 from stack.terrain.heightmap import MAX_CELLS, Heightmap, TerrainFormatError
 
 __all__ = [
@@ -247,8 +247,7 @@ class TerrainSpec:
 
     def content_hash(self) -> str:
         """SHA-256 of the canonical JSON (all defaults explicit), independent of file formatting."""
-        canonical = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(canonical.encode("utf-8")).hexdigest()
+        return canonical_sha256(self.to_dict())
 
     def summary(self) -> str:
         ny, nx = self.grid_shape()
@@ -443,12 +442,7 @@ def terrain_spec_to_dict(spec: TerrainSpec) -> dict[str, Any]:
 
 def save_terrain_spec(spec: TerrainSpec, path: str | Path) -> Path:
     """Write a spec as JSON (atomically)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(spec.to_json(), encoding="utf-8")
-    tmp.replace(path)
-    return path
+    return write_text_atomic(path, spec.to_json())
 
 
 # --------------------------------------------------------------------------- generators

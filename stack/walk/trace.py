@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
+from stack._files import write_npz_atomic
 from stack.dog.model import LEG_NAMES, NUM_JOINTS
 from stack.errors import InvalidInputError
 from stack.terrain.heightmap import Heightmap, heightmap_from_arrays
@@ -442,14 +442,7 @@ def save_crossing_trace(trace: CrossingTrace, path: str | Path) -> Path:
         payload["heightmap_resolution_m"] = np.array(hm.resolution_m)
         payload["heightmap_origin_in_world"] = np.array(hm.origin_in_world)
         payload["heightmap_name"] = np.array(hm.name)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.npz")
-    try:
-        np.savez_compressed(tmp, **payload)
-        tmp.replace(path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return write_npz_atomic(path, **payload)
 
 
 def load_crossing_trace(path: str | Path) -> CrossingTrace:
