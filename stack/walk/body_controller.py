@@ -158,6 +158,18 @@ class BodyController(abc.ABC):
         """Zero every integrator."""
         self._offsets[:] = 0.0
 
+    def shift(self, delta_in_body: Any) -> None:
+        """``I_f += delta_f`` (``(4, 3)`` [m], body frame), clipped like an update: the executor
+        rebases the integrators when a new step re-anchors the foot targets at the measured feet,
+        so that the corrected targets ``x_f + I_f`` (and the joint command) stay continuous."""
+        d = check_points(delta_in_body, "delta_in_body", (4, 3))
+        if self.kind == "none":
+            return
+        self._offsets += d
+        norms = np.linalg.norm(self._offsets, axis=1)
+        too_long = norms > self.config.max_offset_m
+        self._offsets[too_long] *= (self.config.max_offset_m / norms[too_long])[:, None]
+
     @property
     def offsets_in_body(self) -> np.ndarray:
         """``(4, 3)`` the integrators ``I_f`` [m], body frame, legs FL, FR, HL, HR (a copy)."""

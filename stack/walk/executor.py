@@ -21,8 +21,10 @@ from stack.errors import InvalidInputError
 from stack.terrain.heightmap import Heightmap
 from stack.walk.body_controller import make_body_controller
 from stack.walk.body_targets import BodyTargetConfig
+from stack.walk.bumpers import BumperConfig
 from stack.walk.flight_controller import FlightFootController
 from stack.walk.footholds import FootholdConfig
+from stack.walk.stance import support_legs, triangle_margin
 from stack.walk.step_trajectory import StepTimingConfig, StepTrajectory, plan_step
 
 __all__ = [
@@ -64,12 +66,27 @@ class ExecutorConfig:
         flight_controller: use the global flight-foot controller (appendix D); True.
         flight_controller_gain: its integral gain per tick; 0.05.
         bumpers: use the virtual bumpers and reachability forces (appendix E); True.
+        bumper_config: their settings (``docs/walk_controllers.md``).
         touchdown_extra_s: after the planned flight, keep pressing the flight foot down (1 mm per
             tick, at most this long) until it reports contact [s]; 0.3. A foot that still has no
             contact ends the step as ``"no_touchdown"`` (the crossing replans: the next step
             would lift a foot with only two others on the ground).
         touchdown_push_m: how far below its target the flight foot may be commanded then [m]; 0.03.
         max_step_time_s: a step that takes longer (the slow-down) is ended [s]; 6.
+        liftoff_com_margin_m: appendix A.3: "after reaching [B1'] we switch to the flight phase":
+            the flight foot is lifted only once the *measured* whole-body centre of mass (body
+            pose from motion capture, joint angles, the legs' masses: a third of the robot) is
+            inside the measured support triangle by this x-y margin [m]; 0.01. ``None``: the
+            phases follow the clock alone. While the robot waits the body target leans from B1'
+            towards B1 (deeper inside the triangle) at the body speed; the lean fades out over
+            the flight phase so the body still ends at B2'.
+        liftoff_wait_s: the longest wait for that margin [s]; 0.5. After it the flight phase
+            starts anyway (``StepOutcome.liftoff_timeout``).
+        rebase_integrators: each step re-anchors the foot targets at the measured stance; the body
+            controller's integrators, which absorbed the last step's slips, are shifted by the
+            change of the body-relative targets so that the command stays continuous; True.
+            Without it a support foot that had slid 3 cm off a rock was commanded 3 cm further
+            at the next step (0.7 rad knee jump) and pushed the robot over.
         body_targets: appendix A's body targets (``docs/step_execution.md``), with the body
             ``WALKING_BODY_HEIGHT_M`` = 0.1457 m above the terrain: the footstep planner's nominal
             0.1354 m above the foot centres (reachability is planned at that height).
@@ -82,9 +99,13 @@ class ExecutorConfig:
     flight_controller: bool = True
     flight_controller_gain: float = 0.05
     bumpers: bool = True
+    bumper_config: BumperConfig = field(default_factory=BumperConfig)
     touchdown_extra_s: float = 0.3
     touchdown_push_m: float = 0.03
     max_step_time_s: float = 6.0
+    liftoff_com_margin_m: float | None = 0.01
+    liftoff_wait_s: float = 0.5
+    rebase_integrators: bool = True
     body_targets: BodyTargetConfig = field(default_factory=lambda: BodyTargetConfig(nominal_body_height_m=WALKING_BODY_HEIGHT_M))
     timing: StepTimingConfig = field(default_factory=lambda: StepTimingConfig(max_body_speed_m_s=0.15, max_foot_speed_m_s=0.5))
 
@@ -95,7 +116,10 @@ class ExecutorConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 1.0:
                 raise InvalidInputError(name, "must be a number in [0, 1]", v)
-        for name in ("touchdown_extra_s", "touchdown_push_m", "max_step_time_s"):
+        m = self.liftoff_com_margin_m
+        if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m)):
+            raise InvalidInputError("liftoff_com_margin_m", "must be a finite number [m] or None", m)
+        for name in ("touchdown_extra_s", "touchdown_push_m", "max_step_time_s", "liftoff_wait_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise InvalidInputError(name, "must be a finite number >= 0", v)
@@ -112,6 +136,11 @@ class StepOutcome:
         trajectory: the step trajectory that was executed (appendix A).
         landed_in_world: where the flight foot ended [m] (measured).
         slowdown_ticks: ticks at which the flight phase ran slower than planned.
+        liftoff_wait_ticks: ticks the flight phase waited for the centre of mass to enter the
+            support triangle (``ExecutorConfig.liftoff_com_margin_m``).
+        liftoff_timeout: the wait ran out and the foot was lifted anyway.
+        liftoff_com_margin_m: the measured centre of mass's margin in the support triangle when
+            the flight phase started [m] (nan: the step never reached its flight phase).
         final_body: the last desired body pose (the next step starts its spline there).
     """
 
@@ -123,6 +152,9 @@ class StepOutcome:
     slowdown_ticks: int
     final_body: BodyPose
     state: QuadrupedState
+    liftoff_wait_ticks: int = 0
+    liftoff_timeout: bool = False
+    liftoff_com_margin_m: float = math.nan
 
 
 class StepExecutor:
@@ -142,11 +174,25 @@ class StepExecutor:
         if config.bumpers and heightmap is not None:
             from stack.walk.bumpers import VirtualBumpers
 
-            self.bumpers = VirtualBumpers(heightmap)
+            self.bumpers = VirtualBumpers(heightmap, config.bumper_config)
         self._last_q = None
         self.desired_body: BodyPose | None = None
         self._end_velocity: np.ndarray | None = None
         self.control_time_s = 0.0  # wall-clock time spent in the controllers (not the backend)
+        self._kinematics: Any = None  # Pinocchio model for the whole-body centre of mass (lazy)
+        self._last_feet_in_body: np.ndarray | None = None  # last tick's body-relative foot targets
+        self._rebase = False
+
+    def com_margin_m(self, state: QuadrupedState, leg: int) -> float:
+        """x-y margin [m] of the measured whole-body centre of mass inside the triangle of the
+        measured support feet (all but ``leg``); negative outside."""
+        if self._kinematics is None:
+            from stack.dog.kinematics import DogKinematics
+
+            self._kinematics = DogKinematics(params=self.params)
+        com = self._kinematics.center_of_mass_in_world(state.body, state.joint_angles_rad)
+        feet = measured_stance(state, self.params)
+        return float(triangle_margin(com[:2], feet[list(support_legs(leg)), :2]))
 
     # ------------------------------------------------------------------ one step
     def plan(self, stance: np.ndarray, leg: int, target: np.ndarray, *,
@@ -186,6 +232,7 @@ class StepExecutor:
         backend = self.backend
         state = backend.state()
         traj = trajectory if trajectory is not None else self.plan(stance, leg, target, next_target=next_target)
+        self._rebase = self.config.rebase_integrators
         dt = backend.command_period_s
         rate_scale = 1.0 / max(1.0, float(slow_factor))
         t0 = state.time_s
@@ -198,7 +245,17 @@ class StepExecutor:
         wait_ticks = 0
         press = np.zeros(4)  # [m] how far each support foot is pressed below its foothold
         max_extra = int(round(self.config.touchdown_extra_s / dt))
-        limit_s = self.config.max_step_time_s + traj.duration_s / rate_scale
+        gate_margin = self.config.liftoff_com_margin_m
+        max_gate = int(round(self.config.liftoff_wait_s / dt))
+        gate_ticks = 0
+        gate_timeout = False
+        liftoff_margin = math.nan
+        lean = np.zeros(3)  # [m] body-target shift from B1' towards B1 while waiting to lift off
+        targets = traj.body_targets
+        lean_full = np.asarray(targets.b1.position_in_world, dtype=np.float64) - np.asarray(targets.b1_prime.position_in_world, dtype=np.float64)
+        lean_full[2] = 0.0
+        lean_step = self.config.timing.max_body_speed_m_s * dt
+        limit_s = self.config.max_step_time_s + traj.duration_s / rate_scale + self.config.liftoff_wait_s
         while True:
             c0 = time.perf_counter()
             tt = min(tau, traj.duration_s)
@@ -211,7 +268,11 @@ class StepExecutor:
             if press.any():
                 feet_des = feet_des.copy()
                 feet_des[:, 2] -= press
-            body_des = BodyPose(position_in_world=cmd.body_position_in_world, quaternion_xyzw=cmd.body_quaternion_xyzw)
+            body_position = cmd.body_position_in_world
+            if lean.any():
+                fade = 1.0 - float(traj.flight_fraction(tt)) if in_flight else 1.0
+                body_position = body_position + fade * lean
+            body_des = BodyPose(position_in_world=body_position, quaternion_xyzw=cmd.body_quaternion_xyzw)
             q, body_cmd, flight_world, flight_body_cmd = self._command(body_des, feet_des, leg, in_flight,
                                                                        traj.flight_fraction(tt) if in_flight else 0.0)
             self.control_time_s += time.perf_counter() - c0
@@ -238,6 +299,20 @@ class StepExecutor:
                         and wait_ticks < max_extra):
                     rate = 0.0
                     wait_ticks += 1
+            if not in_flight and rate > 0.0 and tau + dt * rate_scale >= traj.stance_duration_s:
+                # appendix A.3: lift the flight foot only once the body has entered the support
+                # triangle by the margin (measured centre of mass); meanwhile lean towards B1
+                if gate_margin is not None and not gate_timeout:
+                    liftoff_margin = self.com_margin_m(state, leg)
+                    if liftoff_margin < gate_margin:
+                        if gate_ticks < max_gate:
+                            rate = 0.0
+                            gate_ticks += 1
+                            d = lean_full - lean
+                            n = float(np.linalg.norm(d))
+                            lean = lean_full.copy() if n <= lean_step else lean + d * (lean_step / n)
+                        else:
+                            gate_timeout = True
             if in_flight:
                 foot = measured_stance(state, self.params)[leg]
                 rate = float(traj.flight_slowdown_rate(foot, tt))
@@ -260,7 +335,9 @@ class StepExecutor:
         self._end_velocity = np.asarray(traj.body_end_velocity_m_s)
         landed = measured_stance(state, self.params)[leg]
         return StepOutcome(outcome=outcome, start_time_s=t0, end_time_s=state.time_s, trajectory=traj,
-                           landed_in_world=landed, slowdown_ticks=slow_ticks, final_body=self.desired_body, state=state)
+                           landed_in_world=landed, slowdown_ticks=slow_ticks, final_body=self.desired_body, state=state,
+                           liftoff_wait_ticks=gate_ticks, liftoff_timeout=gate_timeout,
+                           liftoff_com_margin_m=liftoff_margin)
 
     def hold(self) -> None:
         """Forget the desired body (after a replan or an ended step the next step's spline starts
@@ -291,6 +368,12 @@ class StepExecutor:
         else:
             body_cmd = body_des
             x = body_des.to_body(feet_des)
+        if self._rebase and self._last_feet_in_body is not None:
+            # a new step anchors the feet at the *measured* stance: the integrators that held the
+            # body through the last step's slips would otherwise count those slips twice
+            self.body_controller.shift(self._last_feet_in_body - x)
+        self._rebase = False
+        self._last_feet_in_body = x.copy()
         x = self.body_controller.apply(x)
         flight_world = body_cmd.to_world(x[leg] - self.body_controller.offsets_in_body[leg])
         flight_cmd = None

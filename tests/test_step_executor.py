@@ -1,0 +1,119 @@
+"""The step executor on the fake backend (thesis appendix A.3, §3.4.1): the lift-off gate (the flight
+phase starts once the measured centre of mass is inside the support triangle by a margin) and the
+integrators' rebase when a new step re-anchors the feet at the measured stance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stack.dog.fake_backend import FakeBackendConfig, FakeQuadrupedBackend
+from stack.dog.kinematics import DogKinematics
+from stack.errors import InvalidInputError
+from stack.terrain import heightmap_from_arrays
+from stack.walk.executor import OUTCOME_DONE, ExecutorConfig, StepExecutor, measured_stance
+from stack.walk.stance import FL, FR, HL, HR, support_legs, triangle_margin
+
+
+def flat():
+    return heightmap_from_arrays(np.zeros((161, 161)), 0.005, (-0.4, -0.4))
+
+
+class Commands:
+    """A recorder that keeps the commanded joint angles of every tick."""
+
+    def __init__(self) -> None:
+        self.q: list[np.ndarray] = []
+
+    def record_tick(self, *, state, commanded_joint_angles_rad) -> None:
+        self.q.append(np.array(commanded_joint_angles_rad))
+
+
+def executor(config: ExecutorConfig, *, body_mode: str = "feet"):
+    backend = FakeQuadrupedBackend(FakeBackendConfig(body_mode=body_mode))
+    rec = Commands()
+    return backend, StepExecutor(backend, flat(), config=config, recorder=rec), rec
+
+
+def test_flight_waits_for_the_centre_of_mass_leans_towards_b1_then_times_out():
+    # the standing body is over the centre of the four feet: on the FR-HL diagonal, no margin
+    backend, ex, _ = executor(ExecutorConfig(liftoff_com_margin_m=0.2, liftoff_wait_s=0.3))
+    state = backend.state()
+    stance = measured_stance(state)
+    com = DogKinematics().center_of_mass_in_world(state.body, state.joint_angles_rad)
+    assert abs(triangle_margin(com[:2], stance[list(support_legs(FL)), :2])) < 0.005
+    out = ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.0])
+    assert out.liftoff_wait_ticks == 30  # 0.3 s at 100 Hz: a 20 cm margin is never met
+    assert out.liftoff_timeout
+    assert out.outcome == OUTCOME_DONE
+    b1 = out.trajectory.body_targets.b1.position_in_world
+    b1p = out.trajectory.body_targets.b1_prime.position_in_world
+    # while waiting the body leaned from B1' towards B1 (the fake body follows its feet)
+    com_lift = out.liftoff_com_margin_m
+    assert com_lift > triangle_margin(b1p[:2], stance[list(support_legs(FL)), :2]) - 0.005
+    assert np.linalg.norm(b1[:2] - b1p[:2]) > 0.005
+
+
+def test_no_wait_when_the_margin_is_met_or_the_gate_is_off():
+    for cfg in (ExecutorConfig(liftoff_com_margin_m=-0.05), ExecutorConfig(liftoff_com_margin_m=None)):
+        backend, ex, _ = executor(cfg, body_mode="fixed")
+        stance = measured_stance(backend.state())
+        out = ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.0])
+        assert out.liftoff_wait_ticks == 0 and not out.liftoff_timeout
+
+
+def test_the_body_following_its_feet_enters_the_triangle_before_lift_off():
+    backend, ex, _ = executor(ExecutorConfig(liftoff_com_margin_m=0.01))
+    stance = measured_stance(backend.state())
+    out = ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.0])
+    assert out.outcome == OUTCOME_DONE
+    assert not out.liftoff_timeout
+    assert out.liftoff_com_margin_m >= 0.01
+
+
+def _jump_after_resanchoring(rebase: bool) -> float:
+    backend, ex, rec = executor(ExecutorConfig(rebase_integrators=rebase, liftoff_com_margin_m=None))
+    stance = measured_stance(backend.state())
+    out = ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.0])
+    assert out.outcome == OUTCOME_DONE
+    # the next step measures HR 2 cm from where the last step anchored it (a slip the integrators
+    # absorbed, or a measurement error): the same physical foot, a new anchor
+    last = rec.q[-1].copy()
+    stance = measured_stance(backend.state())
+    stance[HR, 0] -= 0.02
+    n = len(rec.q)
+    ex.execute(stance, FR, stance[FR] + [0.04, 0.0, 0.0])
+    return float(np.max(np.abs(rec.q[n] - last)))
+
+
+def test_rebasing_keeps_the_joint_command_continuous_across_steps():
+    with_rebase = _jump_after_resanchoring(True)
+    without = _jump_after_resanchoring(False)
+    assert with_rebase < 0.01  # one tick of body motion
+    assert without > 0.05  # 2 cm at the hind foot: ~0.1 rad at its joints
+
+
+def test_shift_adds_to_the_integrators_and_is_clipped():
+    from stack.walk.body_controller import make_body_controller
+
+    c = make_body_controller("II", max_offset_m=0.03)
+    c.shift(np.full((4, 3), 0.01))
+    assert np.allclose(c.offsets_in_body, 0.01)
+    c.shift(np.array([[0.1, 0, 0]] * 4))
+    assert np.allclose(np.linalg.norm(c.offsets_in_body, axis=1), 0.03)
+    none = make_body_controller("none")
+    none.shift(np.ones((4, 3)))
+    assert not none.offsets_in_body.any()
+    with pytest.raises(InvalidInputError, match="delta_in_body"):
+        c.shift(np.ones(3))
+
+
+@pytest.mark.parametrize("field, value", [("liftoff_com_margin_m", float("nan")), ("liftoff_com_margin_m", True),
+                                          ("liftoff_wait_s", -1.0)])
+def test_executor_config_checks_the_new_fields(field, value):
+    with pytest.raises(InvalidInputError, match=field):
+        ExecutorConfig(**{field: value})
+
+
+def test_hl_and_fr_are_support_of_a_fl_step():  # the gate uses the measured support feet
+    assert set(support_legs(FL)) == {FR, HL, HR}
