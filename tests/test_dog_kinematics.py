@@ -59,6 +59,17 @@ def test_closed_form_fk_equals_pinocchio(kin):
     assert np.allclose(K.foot_positions_in_world(pose, q[0]), kin.foot_positions_in_world(pose, q[0]), atol=1e-12)
 
 
+def test_closed_form_knees_equal_pinocchio_lower_leg_frames(kin):
+    rng = np.random.default_rng(12)
+    q = rng.uniform(P.lower_limits(), P.upper_limits(), size=(50, 12))
+    knees = K.knee_positions_in_body(q)
+    assert knees.shape == (50, 4, 3)
+    for qk, kk in zip(q, knees):
+        links = kin.link_placements_in_world(BodyPose.identity(), qk)
+        for i, leg in enumerate(LEG_NAMES):
+            assert np.abs(links[f"{leg}_lower_leg"][0] - kk[i]).max() < 1e-12
+
+
 def test_leg_jacobians_match_finite_differences(kin):
     rng = np.random.default_rng(11)
     h = 1e-6

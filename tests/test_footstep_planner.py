@@ -298,7 +298,7 @@ def check_plan_steps(hm, model: LittleDogFootstepModel, plan, first_leg: int) ->
         assert np.hypot(*(others[:, :2] - target[:2]).T).min() >= cfg.min_foot_separation_m - 1e-9
         verdict = check_step(before, leg, target)
         assert verdict.safe, (i, verdict)
-        poses = nominal_body_poses(before, leg, target[None], cfg)
+        poses = nominal_body_poses(before, leg, target[None], cfg, heightmap=hm)
         support = before[list(support_legs(leg))]
         lift_pos, lift_rot = poses["lift_off"]
         assert triangle_margin(lift_pos[:2], support) >= cfg.body_support_margin_m - 1e-9

@@ -84,6 +84,7 @@ __all__ = [
     "leg_forward_kinematics",
     "foot_positions_in_body",
     "foot_positions_in_world",
+    "knee_positions_in_body",
     "leg_jacobians_in_body",
     "leg_ik",
     "leg_reachable",
@@ -228,6 +229,16 @@ def foot_positions_in_body(joint_angles: Any, params: DogParameters = PARAMETERS
     q = q.reshape(*q.shape[:-1], 4, 3)
     k = _leg_constants(params)
     return _fk_core(q, k["hip"], k["e"], k["l1"], k["fx"], k["l2"])
+
+
+def knee_positions_in_body(joint_angles: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
+    """Closed-form knee joints (origins of the ``<leg>_lower_leg`` frames): ``(..., 12)`` [rad] ->
+    ``(..., 4, 3)`` in the body frame [m] (vectorised; equals Pinocchio's, see the tests)."""
+    q = as_joint_angles(joint_angles)
+    q = q.reshape(*q.shape[:-1], 4, 3)
+    k = _leg_constants(params)
+    zero = np.zeros(4)
+    return _fk_core(q, k["hip"], k["e"], k["l1"], zero, zero)
 
 
 def foot_positions_in_world(body: BodyPose, joint_angles: Any, params: DogParameters = PARAMETERS) -> np.ndarray:

@@ -57,6 +57,7 @@ __all__ = [
     "entry_point",
     "exit_point",
     "body_height_m",
+    "body_heights_m",
     "slerp_xyzw",
     "rotation_angle_rad",
     "step_body_targets",
@@ -309,23 +310,34 @@ def body_height_m(heightmap: Heightmap, position_xy: Any, rotation: Any, config:
     (required then) is the ground height."""
     xy = np.asarray(position_xy, dtype=np.float64)[:2]
     R = np.asarray(rotation, dtype=np.float64)
+    z = body_heights_m(heightmap, xy[None], R[None], config, fallback_ground_m=fallback_ground_m)[0]
+    if not math.isfinite(z):
+        raise InvalidInputError("position_xy", "no height sample of the body lies on the heightmap", xy.tolist())
+    return float(z)
+
+
+def body_heights_m(heightmap: Heightmap, positions_xy: Any, rotations: Any, config: BodyTargetConfig = BodyTargetConfig(),
+                   *, fallback_ground_m: float | None = None) -> np.ndarray:
+    """:func:`body_height_m` for ``(N, >=2)`` positions and ``(N, 3, 3)`` rotations at once
+    (the footstep planner checks reachability at the heights the step execution will use);
+    ``(N,)`` [m], NaN where no sample lies on the map and there is no fallback."""
+    xy = np.asarray(positions_xy, dtype=np.float64)[:, :2]
+    R = np.asarray(rotations, dtype=np.float64)
     pts = np.asarray(config.height_samples_in_body_m, dtype=np.float64)
-    world = xy + pts @ R[:2, :2].T
+    world = xy[:, None, :] + np.einsum("nij,kj->nki", R[:, :2, :2], pts)
     h = heightmap.height_at(world)
     ok = np.isfinite(h)
-    if ok.any():
-        ground = float(h[ok].mean())
-    elif fallback_ground_m is not None:
-        ground = float(fallback_ground_m)
-    else:
-        raise InvalidInputError("position_xy", "no height sample of the body lies on the heightmap", xy.tolist())
+    count = ok.sum(axis=1)
+    ground = np.where(count > 0, np.where(ok, h, 0.0).sum(axis=1) / np.maximum(count, 1), np.nan)
+    if fallback_ground_m is not None:
+        ground = np.where(count > 0, ground, float(fallback_ground_m))
     z = ground + config.nominal_body_height_m
     if config.min_body_clearance_m is not None:
         length, width, height = PARAMETERS.body_size_m
-        under = xy + _UNDERSIDE_GRID * np.array([0.5 * length, 0.5 * width]) @ R[:2, :2].T
-        hu = heightmap.height_at(under)
-        if np.isfinite(hu).any():
-            z = max(z, float(np.nanmax(hu)) + 0.5 * height + float(config.min_body_clearance_m))
+        under = xy[:, None, :] + np.einsum("nij,kj->nki", R[:, :2, :2], _UNDERSIDE_GRID * np.array([0.5 * length, 0.5 * width]))
+        hu = heightmap.height_at(under, outside=-np.inf)
+        top = hu.max(axis=1)
+        z = np.where(np.isfinite(top), np.maximum(z, top + 0.5 * height + float(config.min_body_clearance_m)), z)
     return z
 
 

@@ -287,9 +287,11 @@ def cross_terrain(
             # every leg may start a replan (gait order from the expected one): after a slip the
             # gait's next leg may be stuck while another can step (thesis §3.4.1 replans from the
             # current stance)
-            firsts = expected_leg if invocations == 0 else tuple(gait[(k + j) % 4] for j in range(4))
+            # (the robot's first plan, from the standing start, starts with the gait's first leg;
+            # with a step library the first plan may come after library steps: any leg then)
+            firsts = expected_leg if steps == 0 else tuple(gait[(k + j) % 4] for j in range(4))
             plan = plan_footsteps(model, stance, firsts, config.planner)
-            if not plan.found and invocations > 0:
+            if not plan.found and steps > 0:
                 # the measured stance itself may break the planner's margins (a slip, a rolled
                 # foot): the same invocation searches again with the monitor's rules, so the
                 # robot can step out of it (both searches count in the planning time)

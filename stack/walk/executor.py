@@ -25,7 +25,7 @@ from stack.walk.bumpers import BumperConfig
 from stack.walk.flight_controller import FlightFootController
 from stack.walk.footholds import FootholdConfig
 from stack.walk.stance import support_legs, triangle_margin
-from stack.walk.step_trajectory import StepTimingConfig, StepTrajectory, plan_step
+from stack.walk.step_trajectory import DEFAULT_LIFT_HEIGHT_M, StepTimingConfig, StepTrajectory, plan_step
 
 __all__ = [
     "ExecutorConfig",
@@ -66,7 +66,11 @@ class ExecutorConfig:
         flight_controller: use the global flight-foot controller (appendix D); True.
         flight_controller_gain: its integral gain per tick; 0.05.
         bumpers: use the virtual bumpers and reachability forces (appendix E); True.
-        bumper_config: their settings (``docs/walk_controllers.md``).
+        bumper_config: their settings (``docs/walk_controllers.md``); walking caps the body
+            target's rotation at 0.05 rad (3 deg) instead of the bumpers' 0.35: reach forces of a
+            hind foot near the end of its reach turned the body 7-10 deg nose-down, which lowered
+            the flight foot onto the next rock and the box onto the rocks (truncated rocks without
+            disturbances: 7 -> 10 of 20 crossings reached).
         touchdown_extra_s: after the planned flight, keep pressing the flight foot down (1 mm per
             tick, at most this long) until it reports contact [s]; 0.3. A foot that still has no
             contact ends the step as ``"no_touchdown"`` (the crossing replans: the next step
@@ -90,6 +94,8 @@ class ExecutorConfig:
         body_targets: appendix A's body targets (``docs/step_execution.md``), with the body
             ``WALKING_BODY_HEIGHT_M`` = 0.1457 m above the terrain: the footstep planner's nominal
             0.1354 m above the foot centres (reachability is planned at that height).
+        lift_height_m: the flight foot's clearance over the convex hull of the terrain between
+            lift-off and touch-down (appendix A.2's "fixed height") [m]; 0.03.
         timing: appendix A's timing; walking defaults 0.15 m/s body, 0.5 m/s foot (the faster
             0.3 / 1.0 fell on flat ground: feet land 1-3 cm off, ``docs/walking.md``).
     """
@@ -99,7 +105,7 @@ class ExecutorConfig:
     flight_controller: bool = True
     flight_controller_gain: float = 0.05
     bumpers: bool = True
-    bumper_config: BumperConfig = field(default_factory=BumperConfig)
+    bumper_config: BumperConfig = field(default_factory=lambda: BumperConfig(max_rotation_rad=0.05))
     touchdown_extra_s: float = 0.3
     touchdown_push_m: float = 0.03
     max_step_time_s: float = 6.0
@@ -108,6 +114,7 @@ class ExecutorConfig:
     rebase_integrators: bool = True
     body_targets: BodyTargetConfig = field(default_factory=lambda: BodyTargetConfig(nominal_body_height_m=WALKING_BODY_HEIGHT_M))
     timing: StepTimingConfig = field(default_factory=lambda: StepTimingConfig(max_body_speed_m_s=0.15, max_foot_speed_m_s=0.5))
+    lift_height_m: float = DEFAULT_LIFT_HEIGHT_M
 
     def __post_init__(self) -> None:
         if self.body_controller not in ("none", "I", "II"):
@@ -119,7 +126,7 @@ class ExecutorConfig:
         m = self.liftoff_com_margin_m
         if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m)):
             raise InvalidInputError("liftoff_com_margin_m", "must be a finite number [m] or None", m)
-        for name in ("touchdown_extra_s", "touchdown_push_m", "max_step_time_s", "liftoff_wait_s"):
+        for name in ("touchdown_extra_s", "touchdown_push_m", "max_step_time_s", "liftoff_wait_s", "lift_height_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise InvalidInputError(name, "must be a finite number >= 0", v)
@@ -204,7 +211,7 @@ class StepExecutor:
         v0 = self._end_velocity if self.desired_body is not None else None
         return plan_step(self.heightmap, stance, leg, target, body_start=body_start, next_target=next_target,
                          body_config=self.config.body_targets, timing=self.config.timing,
-                         body_start_velocity_m_s=v0, params=self.params)
+                         body_start_velocity_m_s=v0, lift_height_m=self.config.lift_height_m, params=self.params)
 
     def reachable(self, trajectory: StepTrajectory, samples: int = 24) -> bool:
         """The safety monitor's "still reachable" test on ``trajectory`` (the IK of appendix A.1

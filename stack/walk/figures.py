@@ -26,7 +26,7 @@ from stack.terrain.heightmap import Heightmap
 from stack.walk.stance import LEG_COLORS
 from stack.walk.trace import CrossingTrace
 
-__all__ = ["plot_crossing", "save_crossing_figure"]
+__all__ = ["plot_crossing", "save_crossing_figure", "plot_step_library", "save_step_library_figure"]
 
 _GOAL_COLOR = "limegreen"
 #: Mid to light grey (light = high), so the black path and the coloured crosses stand out.
@@ -153,6 +153,67 @@ def save_crossing_figure(trace: CrossingTrace, path: str | Path, heightmap: Heig
     legend_in = 0.3 if ncol == 7 else 0.5
     fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=7, frameon=False)
     fig.tight_layout(rect=(0.0, legend_in / height_in, 1.0, 1.0))
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, format="png")
+    return path
+
+
+def plot_step_library(ax, library, heightmap: Heightmap | None = None, *, goal_xy=None, goal_radius_m: float = 0.05,
+                      colorbar: bool = True) -> list[Line2D]:
+    """Draw a step library on ``ax`` (the thesis' fig. 3.9 view): for every stored step its
+    touch-down foothold as a cross in the flight leg's colour, and per stored plan the path of its
+    stance centroids (one grey line per plan); the goal circle. Returns legend handles."""
+    if heightmap is not None:
+        x0, y0, x1, y1 = heightmap.bounds_in_world
+        half = 0.5 * heightmap.resolution_m
+        image = ax.imshow(heightmap.heights_m * 1000.0, origin="lower", cmap=_TERRAIN_CMAP, interpolation="nearest",
+                          extent=(x0 - half, x1 + half, y0 - half, y1 + half), alpha=0.9)
+        if colorbar:
+            from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+            cax = make_axes_locatable(ax).append_axes("right", size=0.15, pad=0.1)
+            ax.figure.colorbar(image, cax=cax).set_label("height [mm]")
+    n = len(library)
+    plans = np.unique(library.plan_ids) if n else np.zeros(0, dtype=np.int64)
+    for pid in plans:
+        sel = np.flatnonzero(library.plan_ids == pid)
+        c = library.stances[sel, :, :2].mean(axis=1)
+        ax.plot(c[:, 0], c[:, 1], color="black", linewidth=0.8, alpha=0.6, zorder=3)
+    for leg in range(4):
+        sel = library.legs == leg
+        if sel.any():
+            ax.plot(library.targets[sel, 0], library.targets[sel, 1], linestyle="none", marker="+", markersize=6,
+                    markeredgewidth=1.3, color=LEG_COLORS[leg], zorder=4)
+    if goal_xy is not None:
+        ax.add_patch(Circle(tuple(float(v) for v in goal_xy), goal_radius_m, fill=False, edgecolor=_GOAL_COLOR,
+                            linewidth=2.0, zorder=5))
+    if heightmap is not None:
+        ax.set_xlim(x0 - half, x1 + half)
+        ax.set_ylim(y0 - half, y1 + half)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"step library: {n} steps from {len(plans)} plans", fontsize=9)
+    handles = [Line2D([], [], color="black", linewidth=0.8, alpha=0.6, label="a plan (stance centroids)")]
+    handles += [Line2D([], [], linestyle="none", marker="+", markersize=6, markeredgewidth=1.3, color=c,
+                       label=f"{name} foothold") for name, c in zip(LEG_NAMES, LEG_COLORS)]
+    return handles
+
+
+def save_step_library_figure(library, path: str | Path, heightmap: Heightmap | None = None, *, goal_xy=None,
+                             goal_radius_m: float = 0.05, dpi: int = 130) -> Path:
+    """Write the fig. 3.9 picture of a :class:`~stack.walk.step_library.StepLibrary` to the PNG
+    ``path`` (parents created); returns the path."""
+    if not hasattr(library, "stances") or not hasattr(library, "plan_ids"):
+        raise InvalidInputError("library", "must be a StepLibrary", type(library).__name__)
+    width = 10.0 if heightmap is None else max(6.0, min(14.0, 4.0 * (heightmap.bounds_in_world[2] - heightmap.bounds_in_world[0])))
+    fig = Figure(figsize=(width, 4.2))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    handles = plot_step_library(ax, library, heightmap, goal_xy=goal_xy, goal_radius_m=goal_radius_m)
+    ax.legend(handles=handles, loc="upper left", fontsize=7, ncol=5, framealpha=0.8)
+    fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=dpi, format="png")

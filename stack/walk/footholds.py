@@ -51,10 +51,11 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from planners.footstep import FootstepPlan, FootstepPlannerConfig, plan_footsteps
-from stack.dog.kinematics import stance_ik
+from stack.dog.kinematics import knee_positions_in_body, stance_ik
 from stack.dog.model import PARAMETERS, DogParameters
 from stack.errors import InvalidInputError
 from stack.terrain.heightmap import Heightmap
+from stack.walk.body_targets import BodyTargetConfig, body_heights_m
 from stack.walk.stance import FL, FR, GAIT_ORDER, HL, HR, SafetyConfig, check_steps, support_legs, support_roles
 
 __all__ = [
@@ -179,6 +180,27 @@ class FootholdConfig:
             box's underside clears the highest terrain under it by this [m]; 0.005 (the box is
             0.14 m tall around the body origin, its underside ~7.6 cm above the feet's ground;
             rocks reach 7 cm; ``None``: off). Body contact is a fall (``docs/dog_backend.md``).
+        drop_limit_m: *our addition*: a stricter limit [m] on the downward side of the edge
+            feature alone: how far the resting surface falls within ``edge_radius_m`` (a foot that
+            lands that far off a dome's top slides down its flank; the upward side, a crevice
+            that may wedge the foot and its shin, keeps ``edge_limit_m``); 0.012 (modular rocks
+            without disturbances: 0 -> 2 of 20 crossings reached, mean progress 0.81 -> 0.90 m;
+            truncated rocks 10 -> 9 of 20; ``None``: off).
+        min_shin_clearance_m: *our addition*: at the step's touch-down and rest poses, points
+            of the stepping leg's lower leg (15, 30 and 60 % of the way from the foot centre to
+            the knee) must clear the terrain by this [m] beyond the lower-leg capsule's radius;
+            ``None``: off. A foot set into a crevice with its shin against a rock
+            jams: it could not be lifted (5 mm penetration, 100-200 N) and the robot fell.
+        body_heights: *option, off*: the body-height rule of the nominal poses as the step
+            execution's (appendix A.2: the mean terrain under body-frame points plus 0.1457 m,
+            raised until the body box clears the terrain by 1 cm; e.g.
+            ``BodyTargetConfig(nominal_body_height_m=NOMINAL_BODY_HEIGHT_M)``, equal to
+            ``ExecutorConfig.body_targets``), so that reachability and clearance are checked at
+            the heights the robot will stand at. ``None`` (default): ``nominal_body_height_m``
+            above the mean foot-centre height. On the modular rocks the executed body stood 2.5 cm
+            lower to 1.8 cm higher than that, but the executor's rule in the planner made replans
+            after slips fail and did not reduce the falls (0 / 10 and 4 / 10 reached on the two
+            rocks terrains against 0 / 10 and 6 / 10, no disturbances; ``docs/walking.md``).
         safety: the safety monitor's rules.
     """
 
@@ -211,9 +233,16 @@ class FootholdConfig:
     lateral_cost: float = 0.3
     max_step_over_m: float | None = 0.05
     min_body_clearance_m: float | None = 0.005
+    drop_limit_m: float | None = 0.012
+    min_shin_clearance_m: float | None = None
+    body_heights: BodyTargetConfig | None = None
     safety: SafetyConfig = SafetyConfig()
 
     def __post_init__(self) -> None:
+        if self.drop_limit_m is not None:
+            _positive("drop_limit_m", self.drop_limit_m)
+        if self.min_shin_clearance_m is not None:
+            _positive("min_shin_clearance_m", self.min_shin_clearance_m, allow_zero=True)
         for name in ("slope_limit_rad", "roughness_limit_m", "edge_limit_m", "foot_window_m", "edge_radius_m",
                      "nominal_half_length_m", "nominal_half_width_m", "nominal_body_height_m", "max_stride_m"):
             _positive(name, getattr(self, name))
@@ -363,8 +392,8 @@ def foothold_map(heightmap: Heightmap, config: FootholdConfig = FootholdConfig()
     ne = int(np.abs(ddx).max()) if ddx.size else 0
     foot = np.zeros((2 * ne + 1, 2 * ne + 1), dtype=bool)
     foot[ddy + ne, ddx + ne] = True
-    edge = np.maximum(ndi.maximum_filter(Rf, footprint=foot, mode="nearest") - Rf,
-                      Rf - ndi.minimum_filter(Rf, footprint=foot, mode="nearest"))
+    drop = Rf - ndi.minimum_filter(Rf, footprint=foot, mode="nearest")
+    edge = np.maximum(ndi.maximum_filter(Rf, footprint=foot, mode="nearest") - Rf, drop)
     # Border: every window must lie on the map (and the resting disc).
     border = max(n, ne) + int(math.ceil(params.foot_radius_m / res))
     inside = np.zeros((ny, nx), dtype=bool)
@@ -387,6 +416,8 @@ def foothold_map(heightmap: Heightmap, config: FootholdConfig = FootholdConfig()
         tol[py + npx, px + npx] = True
         slope = ndi.maximum_filter(slope, footprint=tol, mode="nearest")
     valid = inside & (slope <= config.slope_limit_rad) & (rough <= config.roughness_limit_m) & (edge <= config.edge_limit_m)
+    if config.drop_limit_m is not None:
+        valid &= drop <= config.drop_limit_m
     if config.contact_slope_limit_rad is not None:
         valid &= contact <= config.contact_slope_limit_rad
     cost = (config.slope_cost * (slope / config.slope_limit_rad) ** 2
@@ -561,7 +592,8 @@ POSE_NAMES = ("touchdown", "rest", "next_lift_off")
 _UNDERSIDE = np.array([(u, v) for u in np.linspace(-1.0, 1.0, 9) for v in np.linspace(-1.0, 1.0, 5)])
 
 
-def nominal_body_poses(stance: Any, leg: int, targets: Any, config: FootholdConfig = FootholdConfig()) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def nominal_body_poses(stance: Any, leg: int, targets: Any, config: FootholdConfig = FootholdConfig(), *,
+                       heightmap: Heightmap | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """The nominal body poses at which a step's reachability is tested (appendix A.2).
 
     ``lift_off``: the stance before the step, the body at B1' -- the first point on the way from
@@ -572,7 +604,8 @@ def nominal_body_poses(stance: Any, leg: int, targets: Any, config: FootholdConf
     current support triangle by the margin. ``rest``: the stance after the step, the body over its
     centroid. ``next_lift_off``: the next step's lift-off from the stance after this one (checked
     one step early, so a foothold that would leave the next leg stuck is never taken). Body height:
-    ``nominal_body_height_m`` above the mean foot-centre height; orientation: appendix A.2's.
+    ``nominal_body_height_m`` above the mean foot-centre height, or with ``heightmap`` given the
+    step execution's rule (``config.body_heights``); orientation: appendix A.2's.
 
     Args:
         stance: ``(4, 3)`` the stance before the step; leg: the flight leg; targets: ``(K, 3)``.
@@ -583,14 +616,14 @@ def nominal_body_poses(stance: Any, leg: int, targets: Any, config: FootholdConf
     """
     s = np.ascontiguousarray(np.asarray(stance, dtype=np.float64))
     t = np.ascontiguousarray(np.asarray(targets, dtype=np.float64).reshape(-1, 3))
-    pos, rot, _ = _all_poses(s, int(leg), t, config)
+    pos, rot, _ = _all_poses(s, int(leg), t, config, heightmap)
     out = {"lift_off": (pos[0], rot[0])}
     for i, name in enumerate(POSE_NAMES):
         out[name] = (pos[1 + i::3], rot[1 + i::3])
     return out
 
 
-def _all_poses(s: np.ndarray, leg: int, t: np.ndarray, config: FootholdConfig):
+def _all_poses(s: np.ndarray, leg: int, t: np.ndarray, config: FootholdConfig, heightmap: Heightmap | None = None):
     gait = config.safety.gait_order
     nxt = gait[(gait.index(leg) + 1) % 4]
     n = 1 + 3 * t.shape[0]
@@ -600,6 +633,10 @@ def _all_poses(s: np.ndarray, leg: int, t: np.ndarray, config: FootholdConfig):
     w = np.asarray(config.body_target_weights, dtype=np.float64)
     _step_poses(s, leg, nxt, t, _SUPPORT, _ROLES, w / w.sum(), float(config.body_support_margin_m),
                 float(config.nominal_body_height_m), pos, rot, feet)
+    if config.body_heights is not None and heightmap is not None:
+        # the heights the step execution will command (appendix A.2: terrain under body points)
+        fallback = float(s[:, 2].mean()) - PARAMETERS.foot_radius_m
+        pos[:, 2] = body_heights_m(heightmap, pos, rot, config.body_heights, fallback_ground_m=fallback)
     return pos, rot, feet
 
 
@@ -718,7 +755,7 @@ class LittleDogFootstepModel:
                                     s.shape)
         if isinstance(leg, bool) or not isinstance(leg, (int, np.integer)) or not 0 <= int(leg) < 4:
             raise InvalidInputError("leg", "must be a leg index 0-3", leg)
-        pos, rot, feet = _all_poses(s, int(leg), t, self.config)
+        pos, rot, feet = _all_poses(s, int(leg), t, self.config, self.heightmap)
         reach = self._reachable(pos, rot, feet)
         return bool(reach.all() if look_ahead else reach[:3].all())
 
@@ -757,6 +794,29 @@ class LittleDogFootstepModel:
         xy = pos[:, None, :2] + np.einsum("nij,kj->nki", rot[:, :2, :2], g)
         h = self.heightmap.height_at(xy, outside=-np.inf)
         return pos[:, 2] - 0.5 * height - np.max(h, axis=1) >= self.config.min_body_clearance_m
+
+    def _shin_clear(self, pos: np.ndarray, rot: np.ndarray, feet: np.ndarray, leg: int) -> np.ndarray:
+        """``(N,)``: the lower leg of ``leg`` clears the terrain at the body poses (spheres of the
+        capsule's radius plus ``min_shin_clearance_m`` at 15, 30 and 60 % of the way from the foot
+        centre to the knee); unreachable poses count as clear (the reachability check rejects
+        them)."""
+        ik = stance_ik(pos, rot, feet, self.params)
+        ok = np.ones(pos.shape[0], dtype=bool)
+        good = ik.reachable[:, leg]
+        if not good.any():
+            return ok
+        q = ik.joint_angles[good]
+        knee_b = knee_positions_in_body(np.nan_to_num(q), self.params)[:, leg]
+        knee = pos[good] + np.einsum("nij,nj->ni", rot[good], knee_b)
+        foot = feet[good, leg]
+        u = np.array([0.15, 0.3, 0.6])
+        pts = foot[:, None, :] + u[None, :, None] * (knee - foot)[:, None, :]
+        # a sphere of the capsule's radius (plus the clearance) around each point is clear of the
+        # terrain when the point is above where such a sphere would rest
+        r = self.params.lower_leg_capsule_radius_m + float(self.config.min_shin_clearance_m)
+        rest = resting_heights(self.heightmap, pts.reshape(-1, 3)[:, :2], r, sample_spacing_m=0.002).reshape(pts.shape[:2])
+        ok[good] = np.all(~(pts[..., 2] < rest), axis=1)
+        return ok
 
     def _evaluate(self, s: np.ndarray, leg: int):
         cfg = self.config
@@ -806,13 +866,18 @@ class LittleDogFootstepModel:
             step_over = self._step_over_ok(s[leg], targets) | ~foothold
         ik = np.ones(k, dtype=bool)
         clear = np.ones(k, dtype=bool)
-        if cfg.check_ik or cfg.min_body_clearance_m is not None:
+        if cfg.check_ik or cfg.min_body_clearance_m is not None or cfg.min_shin_clearance_m is not None:
             cand = np.flatnonzero(foothold & separation & safety & step_over)
             ik[:] = False
             clear[:] = False
             if cand.size:
-                pos, rot, feet = _all_poses(s, leg, np.ascontiguousarray(targets[cand]), cfg)
+                pos, rot, feet = _all_poses(s, leg, np.ascontiguousarray(targets[cand]), cfg, self.heightmap)
                 reach = self._reachable(pos, rot, feet) if cfg.check_ik else np.ones(pos.shape[0], dtype=bool)
+                if cfg.check_ik and not reach[0] and cfg.reach_margin_m > 0.0:
+                    # the lift-off from the stance the robot stands in needs no slack: it is the
+                    # next body move, not a prediction (a replan from a stretched measured stance
+                    # otherwise found no step at all)
+                    reach[0] = bool(stance_ik(pos[:1], rot[:1], feet[:1], self.params).all_reachable[0])
                 if reach[0]:
                     ik[cand] = reach[1:].reshape(-1, 3).all(axis=1)
                 if cfg.min_body_clearance_m is None:
@@ -821,6 +886,8 @@ class LittleDogFootstepModel:
                     ok = self._body_clear(pos, rot)
                     # the current pose (lift-off) is where the robot is: only the poses it moves to count
                     clear[cand] = ok[1:].reshape(-1, 3)[:, :2].all(axis=1)
+                if cfg.min_shin_clearance_m is not None:
+                    clear[cand] &= self._shin_clear(pos[1:], rot[1:], feet[1:], leg).reshape(-1, 3)[:, :2].all(axis=1)
         valid = foothold & separation & safety & step_over & ik & clear
         if cfg.heading_cost > 0.0:
             after = np.repeat(s[None], k, axis=0)
