@@ -251,3 +251,46 @@ def test_gait_mismatch_prefers_the_expected_leg_unless_another_is_much_nearer():
     assert lib.select(STAND)[0] == 1  # without a gait phase: the thesis' lookup
     with pytest.raises(InvalidInputError, match="gait_mismatch_m"):
         StepLibraryConfig(gait_mismatch_m=-1.0)
+
+
+def test_a_replan_after_library_steps_may_start_with_any_leg():
+    """The first plan of a crossing may come after library steps: it may then start with any leg
+    and fall back to the monitor's rules (it used to allow only the gait's next leg: after a
+    stored FL step planned for another start, 10 cm ahead and 3 cm out, HR had no valid step and
+    the robot was stuck after one step)."""
+    from stack.dog.pybullet_backend import PyBulletBackendConfig, PyBulletQuadrupedBackend, standing_start
+    from stack.dog.backend import JointCommand
+    from stack.terrain.registry import load_registered_heightmap
+    from stack.walk.crossing import CrossingConfig, cross_terrain
+    from stack.walk.executor import measured_stance
+    from stack.walk.stance import FL
+
+    hm = load_registered_heightmap("flat")
+    with PyBulletQuadrupedBackend(hm, PyBulletBackendConfig(seed=0)) as backend:
+        surface = backend.terrain_heightmap
+        body, q = standing_start(surface, xy_in_world=(0.3, 0.27), yaw_rad=0.0, params=backend.params, half_width_m=0.08)
+        backend.reset(body=body, joint_angles_rad=q)
+        for _ in range(30):
+            state = backend.step(JointCommand.hold(q))
+        stance = measured_stance(state)
+        lib = StepLibrary()
+        target = stance[FL] + [0.097, 0.032, 0.0]
+        lib.add_steps(stance[None], [FL], target[None])
+        source = LibrarySource(lib)
+        result = cross_terrain(backend, surface, (0.8, 0.27), config=CrossingConfig(), source=source)
+    assert result.steps > 1 and result.planner_invocations >= 1
+    assert result.status == "reached", result.status
+
+
+def test_library_picture_is_written(tmp_path):
+    from stack.terrain.registry import load_registered_heightmap
+    from stack.walk.figures import save_step_library_figure
+
+    rng = np.random.default_rng(3)
+    lib = StepLibrary()
+    for k in range(3):
+        lib.add_plan(random_plan(rng, offset=0.05 * k))
+    out = save_step_library_figure(lib, tmp_path / "sub" / "fig3_9.png", load_registered_heightmap("flat"), goal_xy=(1.5, 0.3))
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
+    with pytest.raises(InvalidInputError, match="library"):
+        save_step_library_figure(object(), tmp_path / "x.png")

@@ -51,7 +51,7 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from planners.footstep import FootstepPlan, FootstepPlannerConfig, plan_footsteps
-from stack.dog.kinematics import knee_positions_in_body, stance_ik
+from stack.dog.kinematics import stance_ik
 from stack.dog.model import PARAMETERS, DogParameters
 from stack.errors import InvalidInputError
 from stack.terrain.heightmap import Heightmap
@@ -186,11 +186,6 @@ class FootholdConfig:
             that may wedge the foot and its shin, keeps ``edge_limit_m``); 0.012 (modular rocks
             without disturbances: 0 -> 2 of 20 crossings reached, mean progress 0.81 -> 0.90 m;
             truncated rocks 10 -> 9 of 20; ``None``: off).
-        min_shin_clearance_m: *our addition*: at the step's touch-down and rest poses, points
-            of the stepping leg's lower leg (15, 30 and 60 % of the way from the foot centre to
-            the knee) must clear the terrain by this [m] beyond the lower-leg capsule's radius;
-            ``None``: off. A foot set into a crevice with its shin against a rock
-            jams: it could not be lifted (5 mm penetration, 100-200 N) and the robot fell.
         body_heights: *option, off*: the body-height rule of the nominal poses as the step
             execution's (appendix A.2: the mean terrain under body-frame points plus 0.1457 m,
             raised until the body box clears the terrain by 1 cm; e.g.
@@ -234,15 +229,12 @@ class FootholdConfig:
     max_step_over_m: float | None = 0.05
     min_body_clearance_m: float | None = 0.005
     drop_limit_m: float | None = 0.012
-    min_shin_clearance_m: float | None = None
     body_heights: BodyTargetConfig | None = None
     safety: SafetyConfig = SafetyConfig()
 
     def __post_init__(self) -> None:
         if self.drop_limit_m is not None:
             _positive("drop_limit_m", self.drop_limit_m)
-        if self.min_shin_clearance_m is not None:
-            _positive("min_shin_clearance_m", self.min_shin_clearance_m, allow_zero=True)
         for name in ("slope_limit_rad", "roughness_limit_m", "edge_limit_m", "foot_window_m", "edge_radius_m",
                      "nominal_half_length_m", "nominal_half_width_m", "nominal_body_height_m", "max_stride_m"):
             _positive(name, getattr(self, name))
@@ -795,29 +787,6 @@ class LittleDogFootstepModel:
         h = self.heightmap.height_at(xy, outside=-np.inf)
         return pos[:, 2] - 0.5 * height - np.max(h, axis=1) >= self.config.min_body_clearance_m
 
-    def _shin_clear(self, pos: np.ndarray, rot: np.ndarray, feet: np.ndarray, leg: int) -> np.ndarray:
-        """``(N,)``: the lower leg of ``leg`` clears the terrain at the body poses (spheres of the
-        capsule's radius plus ``min_shin_clearance_m`` at 15, 30 and 60 % of the way from the foot
-        centre to the knee); unreachable poses count as clear (the reachability check rejects
-        them)."""
-        ik = stance_ik(pos, rot, feet, self.params)
-        ok = np.ones(pos.shape[0], dtype=bool)
-        good = ik.reachable[:, leg]
-        if not good.any():
-            return ok
-        q = ik.joint_angles[good]
-        knee_b = knee_positions_in_body(np.nan_to_num(q), self.params)[:, leg]
-        knee = pos[good] + np.einsum("nij,nj->ni", rot[good], knee_b)
-        foot = feet[good, leg]
-        u = np.array([0.15, 0.3, 0.6])
-        pts = foot[:, None, :] + u[None, :, None] * (knee - foot)[:, None, :]
-        # a sphere of the capsule's radius (plus the clearance) around each point is clear of the
-        # terrain when the point is above where such a sphere would rest
-        r = self.params.lower_leg_capsule_radius_m + float(self.config.min_shin_clearance_m)
-        rest = resting_heights(self.heightmap, pts.reshape(-1, 3)[:, :2], r, sample_spacing_m=0.002).reshape(pts.shape[:2])
-        ok[good] = np.all(~(pts[..., 2] < rest), axis=1)
-        return ok
-
     def _evaluate(self, s: np.ndarray, leg: int):
         cfg = self.config
         origin, yaw = stance_frames(s)
@@ -866,7 +835,7 @@ class LittleDogFootstepModel:
             step_over = self._step_over_ok(s[leg], targets) | ~foothold
         ik = np.ones(k, dtype=bool)
         clear = np.ones(k, dtype=bool)
-        if cfg.check_ik or cfg.min_body_clearance_m is not None or cfg.min_shin_clearance_m is not None:
+        if cfg.check_ik or cfg.min_body_clearance_m is not None:
             cand = np.flatnonzero(foothold & separation & safety & step_over)
             ik[:] = False
             clear[:] = False
@@ -886,8 +855,6 @@ class LittleDogFootstepModel:
                     ok = self._body_clear(pos, rot)
                     # the current pose (lift-off) is where the robot is: only the poses it moves to count
                     clear[cand] = ok[1:].reshape(-1, 3)[:, :2].all(axis=1)
-                if cfg.min_shin_clearance_m is not None:
-                    clear[cand] &= self._shin_clear(pos[1:], rot[1:], feet[1:], leg).reshape(-1, 3)[:, :2].all(axis=1)
         valid = foothold & separation & safety & step_over & ik & clear
         if cfg.heading_cost > 0.0:
             after = np.repeat(s[None], k, axis=0)

@@ -251,10 +251,12 @@ class StepLibrary:
         """Step ``index`` was taken: count it, remember it among the recent steps, and once it has
         been taken more than ``max_selections`` times in this trial add a penalty of ``gap_m``
         (its lead over the second-best step at the stance it was selected from) plus
-        ``penalty_margin_m``, so that from there the second-best step wins next time (§3.4.2)."""
+        ``penalty_margin_m``, so that from there the second-best step wins next time (§3.4.2).
+        With no second-best step (a library of one step) the penalty is infinite: the step is
+        out for the rest of the trial and the robot plans instead of repeating it."""
         self.counts[index] += 1
-        if self.counts[index] > self.config.max_selections and gap_m is not None:
-            self.penalties[index] += gap_m + self.config.penalty_margin_m
+        if self.counts[index] > self.config.max_selections:
+            self.penalties[index] += math.inf if gap_m is None else gap_m + self.config.penalty_margin_m
         self.recent.append(int(index))
 
     def step(self, index: int) -> PlannedStep:
