@@ -314,3 +314,35 @@ def test_off_by_default_and_bit_identical_to_the_old_behaviour():
             assert backend.foot_liftoffs.sum() == 0
     for r in results[1:]:
         assert np.array_equal(results[0], r)
+
+
+@pytest.mark.parametrize("release_s", [0.0, 0.05])
+def test_placement_offset_released_at_touchdown(release_s):
+    """With ``foot_placement_release_s`` the offset of a leg lives from its lift-off to its
+    touch-down (0) or fades out over the release time after it; the foot still lands off."""
+    cfg = PyBulletBackendConfig(seed=11, foot_placement_noise_std_m=0.006, foot_placement_release_s=release_s)
+    with PyBulletQuadrupedBackend(None, cfg) as backend:
+        q = backend.state().truth.joint_angles_rad.copy()
+        for _ in range(20):
+            backend.step(JointCommand.hold(q))
+        q_up = q.copy()
+        q_up[0:3] = solve_leg_ik(0, foot_positions_in_body(q)[0] + [0.0, 0.0, 0.03])
+        for _ in range(25):
+            backend.step(JointCommand.hold(q_up))
+        drawn = backend.foot_placement_offsets_m[0].copy()
+        assert backend.foot_liftoffs[0] == 1 and np.linalg.norm(drawn) > 0
+        sizes = []
+        for _ in range(30):
+            backend.step(JointCommand.hold(q))
+            sizes.append(float(np.linalg.norm(backend.foot_placement_offsets_m[0])))
+        assert backend.state().foot_contacts[0]
+        assert sizes[-1] == 0.0  # released
+        if release_s > 0:
+            fading = [v for v in sizes if 0.0 < v < np.linalg.norm(drawn)]
+            assert len(fading) >= 2 and all(a >= b for a, b in zip(sizes, sizes[1:]))  # a monotone fade
+
+
+def test_placement_release_must_be_none_or_non_negative():
+    with pytest.raises(InvalidInputError, match="foot_placement_release_s"):
+        PyBulletBackendConfig(foot_placement_release_s=-0.1)
+    assert walking_disturbances(seed=0).foot_placement_release_s is None  # the experiments hold the offset

@@ -171,6 +171,13 @@ class PyBulletBackendConfig:
             the commanded leg angles, plus the offset turned into the body frame with the true body
             rotation, closed-form IK back) from the lift-off through the touch-down and the
             following stance, until the next lift-off draws a new one. See ``docs/dog_backend.md``.
+        foot_placement_release_s: after the first contact following a lift-off, the offset fades
+            linearly to zero over this time [s] (0: dropped at touch-down); ``None``: held until
+            the next lift-off (default, and the walking experiments'). A held offset acts like a
+            leg's calibration error: after the step execution re-reads the stance foot's position
+            the servo still pushes it ~7 mm sideways, up to four steps long; releasing it at
+            touch-down (0) was measured on the rocks with the other disturbances on and changed
+            nothing beyond the run-to-run scatter (truncated rocks 1 of 8 reached either way).
         foot_placement_liftoff_ticks: a lift-off is a foot out of contact for this many consecutive
             command ticks after having touched; 3 (30 ms: one- and two-tick contact gaps of a
             stance foot rocking on a rock flank are not lift-offs; a swing lasts > 0.1 s).
@@ -215,6 +222,7 @@ class PyBulletBackendConfig:
     low_friction_patches_xyr: tuple[tuple[float, float, float], ...] = ()
     foot_placement_noise_std_m: float = 0.0
     foot_placement_liftoff_ticks: int = 3
+    foot_placement_release_s: float | None = None
     position_noise_std_m: float = 0.0
     orientation_noise_std_rad: float = 0.0
     joint_angle_noise_std_rad: float = 0.0
@@ -244,10 +252,10 @@ class PyBulletBackendConfig:
             elif f.name in ("physics_steps_per_pd_tick", "solver_iterations", "foot_placement_liftoff_ticks"):
                 if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                     raise bad(f.name, "must be an integer >= 1")
-            elif f.name in ("terrain_resolution_m", "contact_processing_threshold_m"):
+            elif f.name in ("terrain_resolution_m", "contact_processing_threshold_m", "foot_placement_release_s"):
                 if value is None:
                     continue
-                if f.name == "contact_processing_threshold_m":
+                if f.name in ("contact_processing_threshold_m", "foot_placement_release_s"):
                     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                         raise bad(f.name, "must be a number >= 0 or None")
                 elif value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
@@ -652,6 +660,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         self._in_patch = [False] * 4
         self._touched = [False] * 4
         self._air_ticks = [0] * 4
+        self._landed_ticks = [-1] * 4  # command ticks since the first contact after a lift-off (-1: in swing / none)
         self._placement_offsets = np.zeros((4, 2))
         self._liftoffs = [0] * 4
         self._placement_skipped = 0
@@ -936,6 +945,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         cfg = self.config
         truth = self._state.truth if self._state.truth is not None else self._state
         contacts = truth.foot_contacts
+        release = cfg.foot_placement_release_s
         for i in range(4):
             if contacts[i]:
                 self._touched[i] = True
@@ -946,6 +956,18 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
                     self._touched[i] = False
                     self._placement_offsets[i] = self._placement_rng.normal(0.0, cfg.foot_placement_noise_std_m, 2)
                     self._liftoffs[i] += 1
+                    self._landed_ticks[i] = -1
+            if release is not None and self._placement_offsets[i].any():
+                if self._landed_ticks[i] >= 0:
+                    self._landed_ticks[i] += 1
+                elif contacts[i] and self._liftoffs[i] > 0:
+                    self._landed_ticks[i] = 0
+                if self._landed_ticks[i] >= 0:
+                    left = 0.0 if release <= 0.0 else 1.0 - self._landed_ticks[i] * self.command_period_s / release
+                    if left <= 0.0:
+                        self._placement_offsets[i] = 0.0
+                    else:
+                        self._placement_offsets[i] *= left / max(left + self.command_period_s / release, 1e-12)
         if not self._placement_offsets.any():
             return q_des
         from stack.dog.kinematics import UnreachableError, foot_positions_in_body, solve_leg_ik
