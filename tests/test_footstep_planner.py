@@ -12,6 +12,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import heapq
 import math
 import subprocess
@@ -476,6 +478,18 @@ def test_foothold_map_limits_and_costs(rocks_model):
     sy, sx = np.divmod(s, hm.nx)
     assert v[sy, sx].all()
     assert np.all(np.hypot(sx - ix[pick], sy - iy[pick]) * hm.resolution_m <= cfg.snap_radius_m + 1e-9)
+    # the drop limit: within the edge radius the resting surface falls at most drop_limit_m from a
+    # valid foothold (brute force over 300 valid cells), and it removes footholds on the rocks
+    R, res = fm.resting_m, hm.resolution_m
+    n = int(cfg.edge_radius_m / res + 1e-9)
+    vy, vx = np.nonzero(v)
+    pick = np.random.default_rng(1).choice(len(vy), 300, replace=False)
+    for iy, ix in zip(vy[pick], vx[pick]):
+        win = [R[iy + dy, ix + dx] for dy in range(-n, n + 1) for dx in range(-n, n + 1)
+               if dx * dx + dy * dy <= (cfg.edge_radius_m / res) ** 2 + 1e-9]
+        assert R[iy, ix] - min(win) <= cfg.drop_limit_m + 1e-12
+    no_drop = LittleDogFootstepModel(hm, model.goal_xy, config=dataclasses.replace(cfg, drop_limit_m=None))
+    assert no_drop.map.valid.sum() > v.sum() and not (v & ~no_drop.map.valid).any()
     # a flat board is valid everywhere away from its border and free
     flat = LittleDogFootstepModel(load_registered_heightmap("flat"), (1.5, 0.3))
     inner = flat.map.valid[10:-10, 10:-10]

@@ -273,6 +273,29 @@ def test_body_height_from_the_terrain():
         BT.body_height_m(hm, [5.0, 5.0], np.eye(3), cfg)
 
 
+def test_vectorised_body_heights_equal_the_single_pose_rule():
+    """``body_heights_m`` (the planner's batch) is ``body_height_m`` pose by pose, the box
+    clearance raise included: a 12 cm block under part of the body lifts it; off the map: NaN, or
+    the fallback ground."""
+    xs = -0.4 + 0.005 * np.arange(161)
+    X, Y = np.meshgrid(xs, -0.3 + 0.005 * np.arange(121))
+    H = 0.02 * np.sin(7 * X) * np.cos(5 * Y) + np.where((np.abs(X - 0.1) < 0.03) & (np.abs(Y) < 0.03), 0.12, 0.0)
+    hm = heightmap_from_arrays(H, 0.005, (-0.4, -0.3))
+    cfg = BT.BodyTargetConfig()
+    rng = np.random.default_rng(4)
+    xy = np.c_[rng.uniform(-0.2, 0.2, 40), rng.uniform(-0.1, 0.1, 40)]
+    R = np.stack([rotation_from_rpy(*rng.uniform(-0.2, 0.2, 2), rng.uniform(-3, 3)) for _ in range(40)])
+    batch = BT.body_heights_m(hm, xy, R, cfg)
+    single = np.array([BT.body_height_m(hm, p, r, cfg) for p, r in zip(xy, R)])
+    assert np.allclose(batch, single, atol=1e-12)
+    raised = batch > BT.body_heights_m(hm, xy, R, BT.BodyTargetConfig(min_body_clearance_m=None)) + 1e-9
+    assert raised.any() and not raised.all()
+    off = BT.body_heights_m(hm, [[5.0, 5.0]], np.eye(3)[None], cfg)
+    assert np.isnan(off[0])
+    assert BT.body_heights_m(hm, [[5.0, 5.0]], np.eye(3)[None], cfg, fallback_ground_m=0.01)[0] == pytest.approx(
+        0.01 + cfg.nominal_body_height_m)
+
+
 def test_config_validation():
     with pytest.raises(InvalidInputError):
         BT.BodyTargetConfig(nonaction_weight=0.0)
