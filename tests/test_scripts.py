@@ -22,10 +22,17 @@ def run_script(name, *args, timeout=300):
 
 def test_demo(tmp_path):
     tmp_path = tmp_path / "not" / "yet"  # a fresh clone has no results/ directory
-    out = run_script("demo.py", "--runs", "10", "--out", tmp_path)
+    out = run_script("demo.py", "--runs", "10", "--dog-starts", "1", "--out", tmp_path)
     assert "successes per 10 starts" in out
-    for name in ("maze_a_library.sqlite", "learning_curve.png", "library_evolution.png", "trace.png"):
+    assert "LittleDog on truncated_rocks: 1 library-driven crossings" in out and "planner invocations" in out
+    for name in ("maze_a_library.sqlite", "learning_curve.png", "library_evolution.png", "trace.png",
+                 "truncated_rocks_step_library.sqlite", "dog_crossing.png", "dog_step_library.png"):
         assert (tmp_path / name).stat().st_size > 0
+    from stack.store import BehaviorStore
+
+    with BehaviorStore.open(tmp_path / "truncated_rocks_step_library.sqlite", readonly=True) as store:
+        assert store.domain == "dog" and store.layout_name == "truncated_rocks"
+        assert len(list(store.behaviors("step"))) > 0
 
 
 def test_exp_maze_learning_quick(tmp_path):
