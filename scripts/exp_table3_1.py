@@ -43,8 +43,8 @@ PARTS = {
 THESIS = {"a": (16, 130.9, 7, 122.6), "b": (13, 90.1, 7, 83.4), "c": (20, 98.4, 10, 98.5), "d": (20, 145.4, 11, 119.4)}
 
 
-def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float]) -> list[dict]:
-    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch = job
+def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float, str | None]) -> list[dict]:
+    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch, figure_path = job
     from stack.terrain.registry import load_registered_heightmap
     from stack.walk.run import default_backend_config, run_crossing
     from stack.walk.step_library import StepLibraryConfig, open_library_source
@@ -76,6 +76,11 @@ def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float]
                     source.close()
             rows.append({"part": part, "terrain": terrain, "mode": mode, "seed": seed, "start_index": k + 1,
                          "start": list(start), "library_steps": steps, **summary})
+            if mode == "library" and figure_path and k == len(starts) - 1:
+                from stack.walk.figures import save_step_library_figure
+
+                # fig. 3.9: the library after the part's last start
+                save_step_library_figure(source.library, figure_path, hm.resampled(0.01), goal_xy=(goal_x, GOAL_Y))
     return rows
 
 
@@ -134,7 +139,9 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as workdir:
-        jobs = [(p, s, args.quick, workdir, args.max_distance, args.max_foot_distance, args.gait_mismatch)
+        fig_part = args.parts[0] if args.quick else "d"
+        jobs = [(p, s, args.quick, workdir, args.max_distance, args.max_foot_distance, args.gait_mismatch,
+                 str(out / "fig3_9_step_library.png") if (p == fig_part and s == args.seeds[0]) else None)
                 for p in args.parts for s in args.seeds]
         if args.workers == 1 or len(jobs) == 1:
             results = list(map(_run_part, jobs))

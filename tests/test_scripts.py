@@ -147,3 +147,4 @@ def test_exp_table3_1_quick(tmp_path):
     # the library keeps the first start's plan: the second start needs no new plan
     assert lib[1]["planner_invocations"] == 0 and seq[1]["planner_invocations"] >= 1
     assert "Thesis sums" in (tmp_path / "table3_1.md").read_text()
+    assert (tmp_path / "fig3_9_step_library.png").stat().st_size > 10_000  # the library picture
