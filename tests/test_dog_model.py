@@ -380,3 +380,16 @@ def test_body_pose_and_posture_round_trip():
         Posture(body=pose, joint_angles=np.zeros(11))
     with pytest.raises(InvalidInputError):
         Posture(body=pose, joint_angles=np.zeros(12), stance=[1, 0, 1])
+
+
+def test_single_quaternion_fast_path_equals_the_batch_path():
+    from stack.dog.model import rotation_from_quaternion_xyzw
+
+    q = np.random.default_rng(8).normal(size=(100, 4))
+    batch = rotation_from_quaternion_xyzw(q)
+    single = np.stack([rotation_from_quaternion_xyzw(v) for v in q])
+    assert np.allclose(batch, single, atol=1e-15)
+    assert np.allclose(np.einsum("nij,nkj->nik", single, single), np.eye(3), atol=1e-12)  # orthonormal
+    for bad in ([0.0, 0.0, 0.0, 0.0], [np.nan, 0.0, 0.0, 1.0], [np.inf, 0.0, 0.0, 1.0]):
+        with pytest.raises(InvalidInputError, match="quaternion_xyzw"):
+            rotation_from_quaternion_xyzw(bad)

@@ -340,6 +340,17 @@ def rotation_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
 def rotation_from_quaternion_xyzw(quaternion_xyzw: Any) -> np.ndarray:
     """Rotation matrices ``(..., 3, 3)`` from quaternions ``(..., 4)`` in x, y, z, w order (normalised here)."""
     q = np.asarray(quaternion_xyzw, dtype=np.float64)
+    if q.shape == (4,):  # one quaternion: scalar arithmetic (the control loop's case, ~10x faster)
+        x, y, z, w = (float(v) for v in q)
+        n = math.sqrt(x * x + y * y + z * z + w * w)
+        if not math.isfinite(n) or n < 1e-9:
+            raise InvalidInputError("quaternion_xyzw", "must be non-zero finite quaternions of shape (..., 4)", q.shape)
+        x, y, z, w = x / n, y / n, z / n, w / n
+        return np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ])
     n = np.linalg.norm(q, axis=-1, keepdims=True)
     if q.shape[-1] != 4 or not np.all(np.isfinite(q)) or np.any(n < 1e-9):
         raise InvalidInputError("quaternion_xyzw", "must be non-zero finite quaternions of shape (..., 4)", q.shape)
@@ -415,15 +426,20 @@ class BodyPose:
     _rotation: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        p = np.asarray(self.position_in_world, dtype=np.float64)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
+        p = np.array(self.position_in_world, dtype=np.float64)
+        if p.shape != (3,) or not np.isfinite(p).all():
             raise InvalidInputError("position_in_world", "must be 3 finite numbers [m]", p.shape)
-        q = np.asarray(self.quaternion_xyzw, dtype=np.float64)
-        if q.shape != (4,) or not np.all(np.isfinite(q)) or np.linalg.norm(q) < 1e-9:
+        q = np.array(self.quaternion_xyzw, dtype=np.float64)
+        n = math.sqrt(float(q @ q)) if q.shape == (4,) else 0.0
+        if q.shape != (4,) or not math.isfinite(n) or n < 1e-9:
             raise InvalidInputError("quaternion_xyzw", "must be 4 finite numbers, not all zero", q.tolist() if q.size == 4 else q.shape)
-        object.__setattr__(self, "position_in_world", _readonly(p))
-        object.__setattr__(self, "quaternion_xyzw", _readonly(q / np.linalg.norm(q)))
-        object.__setattr__(self, "_rotation", _readonly(rotation_from_quaternion_xyzw(self.quaternion_xyzw)))
+        q /= n
+        R = rotation_from_quaternion_xyzw(q)
+        for a in (p, q, R):
+            a.setflags(write=False)
+        object.__setattr__(self, "position_in_world", p)
+        object.__setattr__(self, "quaternion_xyzw", q)
+        object.__setattr__(self, "_rotation", R)
 
     @classmethod
     def identity(cls) -> "BodyPose":
