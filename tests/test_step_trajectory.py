@@ -273,6 +273,20 @@ def test_body_height_from_the_terrain():
         BT.body_height_m(hm, [5.0, 5.0], np.eye(3), cfg)
 
 
+def test_feet_height_reference_uses_the_mean_ground_under_the_feet():
+    hm = flat_map(0.03)
+    cfg = BT.BodyTargetConfig(height_reference="feet")
+    s = square_stance(0.03)
+    s[FR, 2] += 0.02  # FR on a (virtual) 2 cm rock: the mean foot height rises by 5 mm
+    t = BT.step_body_targets(hm, s, FL, s[FL] + [0.05, 0, 0], body_start=standing_pose(ground=0.03), config=cfg)
+    expected = float(s[:, 2].mean()) - PARAMETERS.foot_radius_m + cfg.nominal_body_height_m
+    assert t.b1.position_in_world[2] == pytest.approx(expected, abs=1e-12)
+    terrain = BT.step_body_targets(hm, s, FL, s[FL] + [0.05, 0, 0], body_start=standing_pose(ground=0.03))
+    assert terrain.b1.position_in_world[2] == pytest.approx(0.03 + cfg.nominal_body_height_m)
+    with pytest.raises(InvalidInputError, match="height_reference"):
+        BT.BodyTargetConfig(height_reference="body")
+
+
 def test_vectorised_body_heights_equal_the_single_pose_rule():
     """``body_heights_m`` (the planner's batch) is ``body_height_m`` pose by pose, the box
     clearance raise included: a 12 cm block under part of the body lifts it; off the map: NaN, or

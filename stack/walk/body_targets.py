@@ -109,6 +109,11 @@ class BodyTargetConfig:
         height_samples_in_body_m: ``((x, y), ...)`` body-frame points [m] whose terrain heights
             are averaged for the body height: the centre and the four standing-foot positions.
         gait_order: gait sequence naming the likely next step (for B2).
+        height_reference: ``"terrain"`` (appendix A.2: the mean terrain under
+            ``height_samples_in_body_m``) or ``"feet"`` (*option*: the mean ground under the
+            step's four feet, the footstep planner's rule, so that the executed body stands where
+            reachability was planned; measured on the rocks without disturbances: modular 4 of 20
+            reached against 2, truncated 8 against 9 -- within the scatter, so off).
         min_body_clearance_m: *our addition*: the underside of the body box must clear the
             highest terrain under its footprint (sampled on a 5 x 9 grid) by this much [m]; the
             height is raised where the average rule would not (the box is 0.14 m tall around the
@@ -125,6 +130,7 @@ class BodyTargetConfig:
     height_samples_in_body_m: tuple[tuple[float, float], ...] = _DEFAULT_HEIGHT_SAMPLES
     gait_order: tuple[int, ...] = GAIT_ORDER
     min_body_clearance_m: float | None = 0.01
+    height_reference: str = "terrain"
 
     def __post_init__(self) -> None:
         for name in ("single_weight", "action_weight", "nonaction_weight"):
@@ -137,6 +143,8 @@ class BodyTargetConfig:
             raise InvalidInputError("height_samples_in_body_m", "must be one or more finite (x, y) points [m]",
                                     self.height_samples_in_body_m)
         object.__setattr__(self, "height_samples_in_body_m", tuple((float(x), float(y)) for x, y in pts))
+        if self.height_reference not in ("terrain", "feet"):
+            raise InvalidInputError("height_reference", "must be 'terrain' or 'feet'", self.height_reference)
         if sorted(self.gait_order) != [0, 1, 2, 3]:
             raise InvalidInputError("gait_order", "must be a permutation of the four legs 0-3", self.gait_order)
 
@@ -333,12 +341,17 @@ def body_heights_m(heightmap: Heightmap, positions_xy: Any, rotations: Any, conf
         ground = np.where(count > 0, ground, float(fallback_ground_m))
     z = ground + config.nominal_body_height_m
     if config.min_body_clearance_m is not None:
-        length, width, height = PARAMETERS.body_size_m
-        under = xy[:, None, :] + np.einsum("nij,kj->nki", R[:, :2, :2], _UNDERSIDE_GRID * np.array([0.5 * length, 0.5 * width]))
-        hu = heightmap.height_at(under, outside=-np.inf)
-        top = hu.max(axis=1)
-        z = np.where(np.isfinite(top), np.maximum(z, top + 0.5 * height + float(config.min_body_clearance_m)), z)
+        z = np.maximum(z, _box_clearance_heights(heightmap, xy, R, config.min_body_clearance_m))
     return z
+
+
+def _box_clearance_heights(heightmap: Heightmap, xy: np.ndarray, R: np.ndarray, clearance_m: float) -> np.ndarray:
+    """``(N,)`` the lowest body-origin heights [m] at which the body box's underside clears the
+    highest terrain under it (9 x 5 samples) by ``clearance_m``; -inf where it is off the map."""
+    length, width, height = PARAMETERS.body_size_m
+    under = xy[:, None, :2] + np.einsum("nij,kj->nki", R[:, :2, :2], _UNDERSIDE_GRID * np.array([0.5 * length, 0.5 * width]))
+    top = heightmap.height_at(under, outside=-np.inf).max(axis=1)
+    return top + 0.5 * height + float(clearance_m)
 
 
 _UNDERSIDE_GRID = np.array([(u, v) for u in np.linspace(-1.0, 1.0, 9) for v in np.linspace(-1.0, 1.0, 5)])
@@ -352,7 +365,14 @@ def _target_pose(heightmap: Heightmap, stance_now: np.ndarray, stance_feet: np.n
     R = body_rotation_from_feet(stance_feet, leg)
     support = stance_now[list(support_legs(leg))]
     fallback = float(support[:, 2].mean()) - PARAMETERS.foot_radius_m
-    z = body_height_m(heightmap, xy, R, config, fallback_ground_m=fallback)
+    if config.height_reference == "feet":
+        # the footstep planner's rule: the feet's mean ground (foot centres less the radius) plus
+        # the nominal height, raised like the terrain rule until the box clears the terrain
+        z = float(stance_now[:, 2].mean()) - PARAMETERS.foot_radius_m + config.nominal_body_height_m
+        if config.min_body_clearance_m is not None:
+            z = max(z, float(_box_clearance_heights(heightmap, xy[None], R[None], config.min_body_clearance_m)[0]))
+    else:
+        z = body_height_m(heightmap, xy, R, config, fallback_ground_m=fallback)
     return BodyPose.from_rotation(np.array([xy[0], xy[1], z]), R)
 
 
