@@ -34,6 +34,21 @@ _TERRAIN_CMAP = LinearSegmentedColormap.from_list("terrain_grey", ["#707070", "#
 _PLAN_COLOR = "magenta"
 
 
+def _draw_terrain(ax, heightmap: Heightmap, colorbar: bool) -> tuple[float, float, float, float, float]:
+    """The heightmap as the grey background (light = high) with an optional colour bar [mm];
+    returns its bounds ``(x0, y0, x1, y1)`` [m] and half a cell [m]."""
+    x0, y0, x1, y1 = heightmap.bounds_in_world
+    half = 0.5 * heightmap.resolution_m
+    image = ax.imshow(heightmap.heights_m * 1000.0, origin="lower", cmap=_TERRAIN_CMAP, interpolation="nearest",
+                      extent=(x0 - half, x1 + half, y0 - half, y1 + half), alpha=0.9)
+    if colorbar:
+        from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+        cax = make_axes_locatable(ax).append_axes("right", size=0.15, pad=0.1)
+        ax.figure.colorbar(image, cax=cax).set_label("height [mm]")
+    return x0, y0, x1, y1, half
+
+
 def plot_crossing(ax, trace: CrossingTrace, heightmap: Heightmap | None = None, *, show_targets: bool = True,
                   colorbar: bool = True) -> list[Line2D]:
     """Draw ``trace`` on ``ax`` (x right, y up, metres) over ``heightmap`` (default: the one in
@@ -41,16 +56,7 @@ def plot_crossing(ax, trace: CrossingTrace, heightmap: Heightmap | None = None, 
     heightmap = heightmap if heightmap is not None else trace.heightmap
     extent_pts = [trace.start[None, :2], trace.goal_xy[None, :]]
     if heightmap is not None:
-        x0, y0, x1, y1 = heightmap.bounds_in_world
-        half = 0.5 * heightmap.resolution_m
-        image = ax.imshow(heightmap.heights_m * 1000.0, origin="lower", cmap=_TERRAIN_CMAP, interpolation="nearest",
-                          extent=(x0 - half, x1 + half, y0 - half, y1 + half), alpha=0.9)
-        if colorbar:
-            from mpl_toolkits.axes_grid1 import make_axes_locatable
-
-            cax = make_axes_locatable(ax).append_axes("right", size=0.15, pad=0.1)
-            bar = ax.figure.colorbar(image, cax=cax)
-            bar.set_label("height [mm]")
+        x0, y0, x1, y1, half = _draw_terrain(ax, heightmap, colorbar)
     xy = trace.body_position_in_world_m[:, :2]
     if xy.shape[0]:
         ax.plot(xy[:, 0], xy[:, 1], color="black", linewidth=1.2, zorder=3, label="body path")
@@ -165,15 +171,7 @@ def plot_step_library(ax, library, heightmap: Heightmap | None = None, *, goal_x
     touch-down foothold as a cross in the flight leg's colour, and per stored plan the path of its
     stance centroids (one grey line per plan); the goal circle. Returns legend handles."""
     if heightmap is not None:
-        x0, y0, x1, y1 = heightmap.bounds_in_world
-        half = 0.5 * heightmap.resolution_m
-        image = ax.imshow(heightmap.heights_m * 1000.0, origin="lower", cmap=_TERRAIN_CMAP, interpolation="nearest",
-                          extent=(x0 - half, x1 + half, y0 - half, y1 + half), alpha=0.9)
-        if colorbar:
-            from mpl_toolkits.axes_grid1 import make_axes_locatable
-
-            cax = make_axes_locatable(ax).append_axes("right", size=0.15, pad=0.1)
-            ax.figure.colorbar(image, cax=cax).set_label("height [mm]")
+        x0, y0, x1, y1, half = _draw_terrain(ax, heightmap, colorbar)
     n = len(library)
     plans = np.unique(library.plan_ids) if n else np.zeros(0, dtype=np.int64)
     for pid in plans:
