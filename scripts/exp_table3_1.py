@@ -84,6 +84,27 @@ def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float,
     return rows
 
 
+def _over_seeds(rs: list[dict], per_seed: list[dict]) -> dict:
+    """The issue's target figures for one part: mean invocations over the seeds and their ratio
+    (sequential / library), the worst seed's ratio, and execution time over the starts that both
+    modes reached (the fair time comparison: a crossing that falls early is short)."""
+    seq = [s["sequential"]["invocations"] for s in per_seed]
+    lib = [s["library"]["invocations"] for s in per_seed]
+    mean_seq, mean_lib = sum(seq) / len(seq), sum(lib) / len(lib)
+    ratio = mean_seq / mean_lib if mean_lib > 0 else None
+    worst = min((a / b if b > 0 else float("inf")) for a, b in zip(seq, lib))
+    pairs = [(a, b) for a in rs if a["mode"] == "sequential" and a["reached"]
+             for b in rs if b["mode"] == "library" and b["reached"] and b["seed"] == a["seed"] and b["start_index"] == a["start_index"]]
+    t_seq = sum(a["sim_time_s"] for a, _ in pairs)
+    t_lib = sum(b["sim_time_s"] for _, b in pairs)
+    text = (f"Over the seeds: invocations {mean_seq:.1f} -> {mean_lib:.1f} per seed"
+            + (f" ({ratio:.2f}x fewer; worst seed {worst:.2f}x)" if ratio is not None else "")
+            + f"; execution time over the {len(pairs)} starts both modes reached: {t_seq:.1f} s -> {t_lib:.1f} s.")
+    return {"mean_invocations_sequential": mean_seq, "mean_invocations_library": mean_lib, "ratio": ratio,
+            "worst_seed_ratio": worst, "both_reached": len(pairs), "time_both_reached_sequential_s": round(t_seq, 1),
+            "time_both_reached_library_s": round(t_lib, 1), "text": text}
+
+
 def _table(rows: list[dict], parts: list[str]) -> tuple[str, dict]:
     lines, sums = [], {}
     for part in parts:
@@ -112,7 +133,10 @@ def _table(rows: list[dict], parts: list[str]) -> tuple[str, dict]:
                          f"{s['library']['reached']} reached, {s['library']['falls']} falls |")
         t = THESIS[part]
         lines.append(f"\nThesis sums: sequential {t[0]} invocations, {t[1]} s; library {t[2]} invocations, {t[3]} s.")
+        overall = _over_seeds(rs, per_seed)
+        lines.append(f"\n{overall['text']}")
         sums[part] = per_seed
+        sums[f"{part}_over_seeds"] = {k: v for k, v in overall.items() if k != "text"}
     return "\n".join(lines) + "\n", sums
 
 
