@@ -39,22 +39,13 @@ from typing import Any
 
 import numpy as np
 
+from stack._machine import cpu_name
 from stack.dog.gaits import trot_in_place
 from stack.dog.backend import JointCommand
 from stack.dog.pybullet_backend import PyBulletBackendConfig, PyBulletQuadrupedBackend, standing_start
 
 SCENARIOS = ("rocks", "rocks-5mm", "rocks-feet", "flat")
 MOTIONS = ("stand", "step")
-
-
-def cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def make_backend(scenario: str, heightmap: Any) -> PyBulletQuadrupedBackend:

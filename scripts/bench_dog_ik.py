@@ -26,18 +26,9 @@ import time
 import numpy as np
 import pinocchio as pin
 
+from stack._machine import cpu_name
 from stack.dog import kinematics as K
 from stack.dog.model import LEG_NAMES, PARAMETERS, BodyPose, rotation_from_rpy
-
-
-def cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def reachable_leg_targets(rng: np.random.Generator, n: int, leg: int | None = None) -> tuple[np.ndarray, np.ndarray]:

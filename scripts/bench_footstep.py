@@ -17,27 +17,17 @@ Usage: ``python scripts/bench_footstep.py [--terrains flat modular_rocks] [--wei
 from __future__ import annotations
 
 import argparse
-import platform
 import time
 
 import numpy as np
 
 from planners.footstep import FootstepPlannerConfig
+from stack._machine import cpu_name
 from stack.terrain.registry import load_registered_heightmap
 from stack.walk.footholds import FootholdConfig, LittleDogFootstepModel, plan_crossing, standing_stance
 from stack.walk.stance import GAIT_ORDER
 
 DEFAULT_TERRAINS = ("flat", "modular_rocks", "truncated_rocks", "slopes")
-
-
-def cpu_name() -> str:
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def describe(plan) -> str:

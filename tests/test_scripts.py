@@ -112,15 +112,7 @@ def test_bench_terrain_queries():
 
 def test_exp_dog_crossings_quick(tmp_path):
     """Issue 6 §7: the crossing experiment's --quick mode (one 0.4 m flat crossing) end to end."""
-    import json
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    r = subprocess.run([sys.executable, str(root / "scripts" / "exp_dog_crossings.py"), "--quick", "--out", str(tmp_path)],
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
+    run_script("exp_dog_crossings.py", "--quick", "--out", tmp_path, timeout=600)
     data = json.loads((tmp_path / "dog_crossings.json").read_text())
     row = data["crossings"][0]
     assert row["terrain"] == "flat" and row["reached"] is True and row["planner_invocations"] == 1
@@ -129,15 +121,7 @@ def test_exp_dog_crossings_quick(tmp_path):
 
 def test_exp_table3_1_quick(tmp_path):
     """Issue 7 §2: the Table 3.1 script's --quick mode end to end (two flat starts, both modes)."""
-    import json
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[1]
-    r = subprocess.run([sys.executable, str(root / "scripts" / "exp_table3_1.py"), "--quick", "--out", str(tmp_path)],
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
+    run_script("exp_table3_1.py", "--quick", "--out", tmp_path, timeout=600)
     data = json.loads((tmp_path / "table3_1.json").read_text())
     runs = data["runs"]
     assert {r["mode"] for r in runs} == {"sequential", "library"} and len(runs) == 4
