@@ -510,3 +510,29 @@ def test_benchmark_script_runs(tmp_path, capsys):
     assert [(r["scenario"], r["motion"]) for r in rows] == [("flat", "stand"), ("flat", "step")]
     assert all(not r["fell_any"] and r["wall_rtf_best"] > 0 for r in rows)
     assert "target: >= 20x" in capsys.readouterr().out
+
+
+def test_static_feedforward_removes_the_pd_sag_while_standing(flat_backend):
+    """PD alone holds the standing pose with the joints sagging by ``tau_static / kp`` (pitch and
+    knee ~0.02-0.03 rad at the published gains); adding the static stance torques of
+    ``DogKinematics.stance_forces_and_torques`` (Pinocchio, the measured state) as feedforward
+    cuts the sag of pitch and knee joints by more than 10x and lifts the body by it."""
+    from stack.dog.kinematics import DogKinematics
+
+    kin = DogKinematics()
+    q0 = P.standing_joint_angles()
+    errors, heights = {}, {}
+    for ff in (False, True):
+        state = flat_backend.reset()
+        for _ in range(200):
+            tau = kin.stance_forces_and_torques(state.body, state.joint_angles_rad, np.ones(4))[1] if ff else None
+            state = flat_backend.step(JointCommand(joint_angles_rad=q0, feedforward_torques_nm=tau))
+        assert not state.fallen
+        errors[ff] = np.abs(state.truth.joint_angles_rad - q0).reshape(4, 3)
+        heights[ff] = state.truth.body_position_in_world_m[2]
+    # PD alone: the static sag is the static torque over the gain (closed form, per joint)
+    tau_static = np.abs(kin.static_stance_torques(state.truth.body, q0)).reshape(4, 3)
+    kp = P.kp().reshape(4, 3)
+    assert np.allclose(errors[False][:, 1:], tau_static[:, 1:] / kp[:, 1:], rtol=0.25)
+    assert np.all(errors[True][:, 1:] < errors[False][:, 1:] / 10.0)
+    assert heights[True] > heights[False] + 1e-3

@@ -393,3 +393,31 @@ def test_single_quaternion_fast_path_equals_the_batch_path():
     for bad in ([0.0, 0.0, 0.0, 0.0], [np.nan, 0.0, 0.0, 1.0], [np.inf, 0.0, 0.0, 1.0]):
         with pytest.raises(InvalidInputError, match="quaternion_xyzw"):
             rotation_from_quaternion_xyzw(bad)
+
+
+def test_stance_forces_balance_gravity_and_follow_the_load_shares(kin):
+    """Weighted static forces: they hold the whole robot (force and moment about the centre of
+    mass), a zero share carries nothing, a smaller share carries less, booleans give the
+    unweighted solution, and the joint rows match ``g - J^T f`` leg by leg."""
+    body = BodyPose(position_in_world=[0.1, -0.05, 0.15], quaternion_xyzw=quaternion_xyzw_from_rotation(rotation_from_rpy(0.05, -0.08, 0.3)))
+    q = P.standing_joint_angles() + 0.05 * np.sin(np.arange(12))
+    weight = kin.total_mass_kg * 9.81
+    com = kin.center_of_mass_in_world(body, q)
+    feet = kin.foot_positions_in_world(body, q)
+    for shares in ([1, 1, 1, 1], [1, 1, 1, 0.3], [0, 1, 1, 1], [1, 0.5, 0.2, 1]):
+        f, tau = kin.stance_forces_and_torques(body, q, np.asarray(shares, dtype=float))
+        assert np.allclose(f.sum(axis=0), [0.0, 0.0, weight], atol=1e-9)
+        moment = np.cross(feet - com, f).sum(axis=0)
+        assert np.allclose(moment, 0.0, atol=1e-9)
+        assert np.all(f[np.asarray(shares) == 0] == 0.0)
+        J = kin.foot_jacobians_in_world(body, q)
+        g = kin.gravity_torques(body, q)
+        assert np.allclose(tau, g[6:] - np.einsum("kij,ki->j", J[:, :, 6:], f), atol=1e-9)
+    full, _ = kin.stance_forces_and_torques(body, q, np.ones(4))
+    part, _ = kin.stance_forces_and_torques(body, q, [1, 1, 1, 0.3])
+    assert part[3, 2] < full[3, 2]
+    assert np.array_equal(kin.static_stance_torques(body, q, [True, True, False, True]),
+                          kin.stance_forces_and_torques(body, q, [1.0, 1.0, 0.0, 1.0])[1])
+    for bad in ([0, 0, 0, 0], [1, 1, 1, 1.5], [1, 1, -0.1, 1], [1, 1, 1], [np.nan, 1, 1, 1]):
+        with pytest.raises(InvalidInputError, match="load_shares"):
+            kin.stance_forces_and_torques(body, q, bad)

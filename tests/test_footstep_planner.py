@@ -488,8 +488,22 @@ def test_foothold_map_limits_and_costs(rocks_model):
         win = [R[iy + dy, ix + dx] for dy in range(-n, n + 1) for dx in range(-n, n + 1)
                if dx * dx + dy * dy <= (cfg.edge_radius_m / res) ** 2 + 1e-9]
         assert R[iy, ix] - min(win) <= cfg.drop_limit_m + 1e-12
+    # each of the two our-addition limits removes footholds the other leaves (so neither is idle)
     no_drop = LittleDogFootstepModel(hm, model.goal_xy, config=dataclasses.replace(cfg, drop_limit_m=None))
-    assert no_drop.map.valid.sum() > v.sum() and not (v & ~no_drop.map.valid).any()
+    no_contact = LittleDogFootstepModel(hm, model.goal_xy, config=dataclasses.replace(cfg, contact_slope_limit_rad=None))
+    neither = LittleDogFootstepModel(hm, model.goal_xy, config=dataclasses.replace(cfg, drop_limit_m=None, contact_slope_limit_rad=None))
+    for relaxed in (no_drop, no_contact):
+        assert not (v & ~relaxed.map.valid).any() and not (relaxed.map.valid & ~neither.map.valid).any()
+    assert neither.map.valid.sum() > no_drop.map.valid.sum() and neither.map.valid.sum() > no_contact.map.valid.sum()
+    assert no_contact.map.valid.sum() > v.sum()
+    # the contact-slope limit: within the edge radius of a valid foothold no gradient of the
+    # resting surface is steeper than the limit (brute force by central differences)
+    gy, gx = np.gradient(R, res)
+    steep = np.arctan(np.hypot(gx, gy))
+    for iy, ix in zip(vy[pick], vx[pick]):
+        win = [steep[iy + dy, ix + dx] for dy in range(-n, n + 1) for dx in range(-n, n + 1)
+               if dx * dx + dy * dy <= (cfg.edge_radius_m / res) ** 2 + 1e-9]
+        assert max(win) <= cfg.contact_slope_limit_rad + 1e-12
     # a flat board is valid everywhere away from its border and free
     flat = LittleDogFootstepModel(load_registered_heightmap("flat"), (1.5, 0.3))
     inner = flat.map.valid[10:-10, 10:-10]

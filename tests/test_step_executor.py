@@ -109,7 +109,7 @@ def test_shift_adds_to_the_integrators_and_is_clipped():
 
 
 @pytest.mark.parametrize("field, value", [("liftoff_com_margin_m", float("nan")), ("liftoff_com_margin_m", True),
-                                          ("liftoff_wait_s", -1.0)])
+                                          ("liftoff_wait_s", -1.0), ("load_transfer_s", -0.1)])
 def test_executor_config_checks_the_new_fields(field, value):
     with pytest.raises(InvalidInputError, match=field):
         ExecutorConfig(**{field: value})
@@ -117,3 +117,60 @@ def test_executor_config_checks_the_new_fields(field, value):
 
 def test_hl_and_fr_are_support_of_a_fl_step():  # the gate uses the measured support feet
     assert set(support_legs(FL)) == {FR, HL, HR}
+
+
+class FeedforwardRecorder(FakeQuadrupedBackend):
+    """The fake backend keeping every command's feedforward torques."""
+
+    def __init__(self, config: FakeBackendConfig) -> None:
+        super().__init__(config)
+        self.feedforward: list[np.ndarray | None] = []
+
+    def step(self, command):
+        self.feedforward.append(command.feedforward_torques_nm)
+        return super().step(command)
+
+
+def test_stance_feedforward_unloads_the_flight_leg_and_reloads_it_after_touch_down():
+    backend = FeedforwardRecorder(FakeBackendConfig(body_mode="feet"))
+    ex = StepExecutor(backend, flat(), config=ExecutorConfig(stance_feedforward=True, load_transfer_s=0.2,
+                                                             liftoff_com_margin_m=None))
+    shares: list[np.ndarray] = []
+    original = ex._kin().stance_forces_and_torques
+
+    def spy(body, q, load_shares):
+        shares.append(np.array(load_shares))
+        return original(body, q, load_shares)
+
+    ex._kin().stance_forces_and_torques = spy
+    stance = measured_stance(backend.state())
+    out = ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.0])
+    n_first = len(shares)
+    s = np.array(shares)
+    assert out.outcome == OUTCOME_DONE and len(backend.feedforward) == n_first
+    assert all(tau is not None and tau.shape == (12,) for tau in backend.feedforward)
+    fl = s[:, FL]
+    assert fl[0] > 0.9 and np.all(np.diff(fl) <= 1e-12) and fl[-1] == 0.0  # unloaded, then flight
+    assert np.all(s[:, [FR, HL, HR]] == 1.0)
+    stance_ticks = int(round(out.trajectory.stance_duration_s / backend.command_period_s))
+    assert np.all(fl[stance_ticks + 1:] == 0.0)
+    # during the flight the lifted leg's feedforward is its own gravity alone (no foot force)
+    kin = DogKinematics()
+    state = backend.state()
+    g = kin.gravity_torques(state.body, state.joint_angles_rad)[6:]
+    _, tau = original(state.body, state.joint_angles_rad, [0.0, 1.0, 1.0, 1.0])
+    assert np.allclose(tau[0:3], g[0:3])
+    # the next step reloads FL over load_transfer_s (20 ticks) while FR is unloaded
+    stance = measured_stance(backend.state())
+    ex.execute(stance, FR, stance[FR] + [0.04, 0.0, 0.0])
+    fl_next = np.array(shares[n_first:])[:, FL]
+    assert fl_next[0] == pytest.approx(0.05) and fl_next[19] == pytest.approx(1.0) and np.all(fl_next[19:] == 1.0)
+    assert np.all(np.diff(fl_next[:20]) > 0)
+
+
+def test_no_feedforward_when_switched_off():
+    backend = FeedforwardRecorder(FakeBackendConfig(body_mode="feet"))
+    ex = StepExecutor(backend, flat(), config=ExecutorConfig(stance_feedforward=False, liftoff_com_margin_m=None))
+    stance = measured_stance(backend.state())
+    ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.0])
+    assert backend.feedforward and all(tau is None for tau in backend.feedforward)

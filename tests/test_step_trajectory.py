@@ -287,6 +287,27 @@ def test_feet_height_reference_uses_the_mean_ground_under_the_feet():
         BT.BodyTargetConfig(height_reference="body")
 
 
+def test_box_clearance_counts_the_body_pitch_and_roll():
+    """On flat ground the lowest underside point of a body pitched by ``theta`` and rolled by
+    ``phi`` lies ``(L/2)|sin theta| + cos theta ((W/2)|sin phi| + (H/2) cos phi)`` below the origin
+    (closed form): the clearance rule raises the body by exactly that plus the clearance; the
+    footstep planner's clearance check uses the same box (``box_underside_in_world``)."""
+    hm = heightmap_from_arrays(np.zeros((121, 161)), 0.005, (-0.4, -0.3))
+    length, width, height = PARAMETERS.body_size_m
+    cfg = BT.BodyTargetConfig(nominal_body_height_m=0.01, min_body_clearance_m=0.01)
+    for pitch, roll in ((0.0, 0.0), (0.2, 0.0), (-0.15, 0.0), (0.1, 0.08)):
+        R = rotation_from_rpy(roll, pitch, 0.3)
+        z = BT.body_heights_m(hm, [[0.0, 0.0]], R[None], cfg)[0]
+        drop = 0.5 * length * abs(math.sin(pitch)) + math.cos(pitch) * (0.5 * width * abs(math.sin(roll)) + 0.5 * height * math.cos(roll))
+        assert z == pytest.approx(drop + 0.01, abs=1e-9), (pitch, roll)
+        xy, dz = BT.box_underside_in_world([[0.0, 0.0]], R[None])
+        assert xy.shape == (1, 45, 2) and dz.min() == pytest.approx(-drop, abs=1e-12)
+    # a 0.2 rad nose-down pitch needs ~3.4 cm more height than a level body
+    level = BT.body_heights_m(hm, [[0.0, 0.0]], np.eye(3)[None], cfg)[0]
+    pitched = BT.body_heights_m(hm, [[0.0, 0.0]], rotation_from_rpy(0.0, 0.2, 0.0)[None], cfg)[0]
+    assert pitched - level > 0.03
+
+
 def test_vectorised_body_heights_equal_the_single_pose_rule():
     """``body_heights_m`` (the planner's batch) is ``body_height_m`` pose by pose, the box
     clearance raise included: a 12 cm block under part of the body lifts it; off the map: NaN, or

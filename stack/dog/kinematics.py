@@ -694,15 +694,46 @@ class DogKinematics:
 
         Solves ``g(q) = S^T tau + sum_i J_i^T f_i`` for the forces ``f`` from the six base rows
         (minimum norm), then ``tau`` from the joint rows. Swing legs carry no force.
+        ``stance`` may also hold load shares in [0, 1] (see :meth:`stance_forces_and_torques`).
         """
-        s = np.asarray(stance, dtype=bool)
-        if s.shape != (4,) or not s.any():
-            raise InvalidInputError("stance", "must be 4 booleans with at least one stance foot", s.tolist())
-        g = self.gravity_torques(body, joint_angles)
-        J = self.foot_jacobians_in_world(body, joint_angles)[s]  # (k, 3, 18)
-        Jt = np.concatenate(list(J), axis=0).T  # (18, 3k)
-        forces, *_ = np.linalg.lstsq(Jt[:6], g[:6], rcond=None)
-        return g[6:] - Jt[6:] @ forces
+        return self.stance_forces_and_torques(body, joint_angles, stance)[1]
+
+    def stance_forces_and_torques(self, body: BodyPose, joint_angles: Any, load_shares: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Static foot forces ``(4, 3)`` [N, world axes, on the feet] and joint torques ``(12,)``
+        [N m] that hold the robot still against gravity, with each foot's share of the load
+        weighted: ``load_shares (4,)`` in [0, 1] (booleans allowed), 0 = the foot carries nothing
+        (a swing leg), 1 = a full stance foot; in between the foot is being loaded or unloaded.
+
+        Minimises ``sum_i |f_i|^2 / s_i`` subject to the six base rows of
+        ``g(q) = S^T tau + sum_i J_i^T f_i`` (with ``f_i = s_i y_i``: the minimum-norm ``y``), then
+        ``tau`` from the joint rows; no friction cone or unilateral limit is imposed.
+        """
+        s = np.asarray(load_shares, dtype=np.float64)
+        if s.shape != (4,) or not np.all(np.isfinite(s)) or np.any(s < 0.0) or np.any(s > 1.0) or not np.any(s > 0.0):
+            raise InvalidInputError("load_shares", "must be 4 numbers in [0, 1], at least one > 0", np.asarray(load_shares).tolist())
+        q = self.configuration(body, joint_angles)
+        model, data = self.pin_model, self.pin_data
+        g_full = pin.computeGeneralizedGravity(model, data, q)
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        cols = np.concatenate([np.arange(6), self.v_index])
+        g = g_full[cols]
+        J = np.zeros((4, 3, 6 + NUM_JOINTS))
+        for i, fid in enumerate(self.foot_frame_ids):
+            if s[i] > 0.0:
+                J[i] = pin.getFrameJacobian(model, data, int(fid), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3, cols]
+        A = (J[:, :, :6] * s[:, None, None]).transpose(2, 0, 1).reshape(6, 12)  # base rows, scaled columns
+        y = None
+        if np.count_nonzero(s) >= 3:  # the base rows have full rank: minimum norm by the normal equations
+            try:
+                y = A.T @ np.linalg.solve(A @ A.T, g[:6])
+            except np.linalg.LinAlgError:  # collinear feet
+                y = None
+        if y is None:
+            y, *_ = np.linalg.lstsq(A, g[:6], rcond=None)
+        forces = y.reshape(4, 3) * s[:, None]
+        tau = g[6:] - np.einsum("kij,ki->j", J[:, :, 6:], forces)
+        return forces, tau
 
 
 @functools.lru_cache(maxsize=1)

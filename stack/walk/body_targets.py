@@ -58,6 +58,7 @@ __all__ = [
     "exit_point",
     "body_height_m",
     "body_heights_m",
+    "box_underside_in_world",
     "slerp_xyzw",
     "rotation_angle_rad",
     "step_body_targets",
@@ -345,13 +346,25 @@ def body_heights_m(heightmap: Heightmap, positions_xy: Any, rotations: Any, conf
     return z
 
 
+def box_underside_in_world(positions_xy: Any, rotations: Any, params: Any = PARAMETERS) -> tuple[np.ndarray, np.ndarray]:
+    """Sample points of the body box's underside (a 9 x 5 grid over its footprint) for body
+    origins at ``positions_xy (N, >=2)`` with ``rotations (N, 3, 3)``: ``(xy (N, 45, 2), dz (N, 45))``,
+    their world x-y [m] and their height relative to the body origin [m]. Roll and pitch count: a
+    body pitched 0.2 rad nose-down lowers its front underside corners by ~3.4 cm. The one box
+    geometry of the footstep planner's clearance check and the executor's height rule."""
+    length, width, height = params.body_size_m
+    xy = np.asarray(positions_xy, dtype=np.float64)[:, :2]
+    R = np.asarray(rotations, dtype=np.float64)
+    local = np.column_stack([_UNDERSIDE_GRID * np.array([0.5 * length, 0.5 * width]), np.full(len(_UNDERSIDE_GRID), -0.5 * height)])
+    offsets = np.einsum("nij,kj->nki", R, local)
+    return xy[:, None, :] + offsets[:, :, :2], offsets[:, :, 2]
+
+
 def _box_clearance_heights(heightmap: Heightmap, xy: np.ndarray, R: np.ndarray, clearance_m: float) -> np.ndarray:
-    """``(N,)`` the lowest body-origin heights [m] at which the body box's underside clears the
-    highest terrain under it (9 x 5 samples) by ``clearance_m``; -inf where it is off the map."""
-    length, width, height = PARAMETERS.body_size_m
-    under = xy[:, None, :2] + np.einsum("nij,kj->nki", R[:, :2, :2], _UNDERSIDE_GRID * np.array([0.5 * length, 0.5 * width]))
-    top = heightmap.height_at(under, outside=-np.inf).max(axis=1)
-    return top + 0.5 * height + float(clearance_m)
+    """``(N,)`` the lowest body-origin heights [m] at which the body box's underside (with the
+    body's roll and pitch) clears the terrain under it by ``clearance_m``; -inf off the map."""
+    under, dz = box_underside_in_world(xy, R)
+    return (heightmap.height_at(under, outside=-np.inf) - dz).max(axis=1) + float(clearance_m)
 
 
 _UNDERSIDE_GRID = np.array([(u, v) for u in np.linspace(-1.0, 1.0, 9) for v in np.linspace(-1.0, 1.0, 5)])

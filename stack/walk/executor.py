@@ -96,6 +96,17 @@ class ExecutorConfig:
             0.1354 m above the foot centres (reachability is planned at that height).
         lift_height_m: the flight foot's clearance over the convex hull of the terrain between
             lift-off and touch-down (appendix A.2's "fixed height") [m]; 0.03.
+        stance_feedforward: *our addition*: send the static joint torques that hold the robot
+            against gravity on its support feet (``DogKinematics.stance_forces_and_torques`` at the
+            measured state) as the PD servos' feedforward, the flight leg unloaded over the
+            four-foot phase and a landed foot reloaded over ``load_transfer_s``
+            (``docs/walk_controllers.md``); True. At the published gains a leg is ~330 N/m at the
+            foot (2-3 cm sag under its load) and the weight's distribution over four feet was left
+            to position errors. Without disturbances, 20 starts per rocks terrain: truncated rocks
+            9 -> 13 of 20 reached, modular rocks 2 -> 6 (-> 17 and 9 with the planner's contact
+            slope limit, ``FootholdConfig.contact_slope_limit_rad``).
+        load_transfer_s: how long a foot that has just landed takes to get its full share of the
+            load back [s]; 0.2.
         timing: appendix A's timing; walking defaults 0.15 m/s body, 0.5 m/s foot (the faster
             0.3 / 1.0 fell on flat ground: feet land 1-3 cm off, ``docs/walking.md``).
     """
@@ -115,6 +126,8 @@ class ExecutorConfig:
     body_targets: BodyTargetConfig = field(default_factory=lambda: BodyTargetConfig(nominal_body_height_m=WALKING_BODY_HEIGHT_M))
     timing: StepTimingConfig = field(default_factory=lambda: StepTimingConfig(max_body_speed_m_s=0.15, max_foot_speed_m_s=0.5))
     lift_height_m: float = DEFAULT_LIFT_HEIGHT_M
+    stance_feedforward: bool = True
+    load_transfer_s: float = 0.2
 
     def __post_init__(self) -> None:
         if self.body_controller not in ("none", "I", "II"):
@@ -126,7 +139,7 @@ class ExecutorConfig:
         m = self.liftoff_com_margin_m
         if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m)):
             raise InvalidInputError("liftoff_com_margin_m", "must be a finite number [m] or None", m)
-        for name in ("touchdown_extra_s", "touchdown_push_m", "max_step_time_s", "liftoff_wait_s", "lift_height_m"):
+        for name in ("touchdown_extra_s", "touchdown_push_m", "max_step_time_s", "liftoff_wait_s", "lift_height_m", "load_transfer_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise InvalidInputError(name, "must be a finite number >= 0", v)
@@ -189,15 +202,31 @@ class StepExecutor:
         self._kinematics: Any = None  # Pinocchio model for the whole-body centre of mass (lazy)
         self._last_feet_in_body: np.ndarray | None = None  # last tick's body-relative foot targets
         self._rebase = False
+        self._load_shares = np.ones(4)  # each foot's share of the load in the feedforward [0, 1]
 
-    def com_margin_m(self, state: QuadrupedState, leg: int) -> float:
-        """x-y margin [m] of the measured whole-body centre of mass inside the triangle of the
-        measured support feet (all but ``leg``); negative outside."""
+    def _kin(self) -> Any:
         if self._kinematics is None:
             from stack.dog.kinematics import DogKinematics
 
             self._kinematics = DogKinematics(params=self.params)
-        com = self._kinematics.center_of_mass_in_world(state.body, state.joint_angles_rad)
+        return self._kinematics
+
+    def _feedforward(self, state: QuadrupedState, leg: int, in_flight: bool, unload_fraction: float) -> np.ndarray:
+        """Static joint torques [N m] for the measured configuration: gravity held by the support
+        feet, the flight foot unloaded over the shift phase (``unload_fraction`` 0 -> 1), a landed
+        foot reloaded over ``load_transfer_s``."""
+        dt = self.backend.command_period_s
+        target = np.ones(4)
+        target[leg] = 0.0 if in_flight else max(0.0, 1.0 - unload_fraction)
+        rise = 1.0 if self.config.load_transfer_s <= 0.0 else dt / self.config.load_transfer_s
+        self._load_shares = np.minimum(target, self._load_shares + rise)
+        _, tau = self._kin().stance_forces_and_torques(state.body, state.joint_angles_rad, self._load_shares)
+        return tau
+
+    def com_margin_m(self, state: QuadrupedState, leg: int) -> float:
+        """x-y margin [m] of the measured whole-body centre of mass inside the triangle of the
+        measured support feet (all but ``leg``); negative outside."""
+        com = self._kin().center_of_mass_in_world(state.body, state.joint_angles_rad)
         feet = measured_stance(state, self.params)
         return float(triangle_margin(com[:2], feet[list(support_legs(leg)), :2]))
 
@@ -282,8 +311,13 @@ class StepExecutor:
             body_des = BodyPose(position_in_world=body_position, quaternion_xyzw=cmd.body_quaternion_xyzw)
             q, body_cmd, flight_world, flight_body_cmd = self._command(body_des, feet_des, leg, in_flight,
                                                                        traj.flight_fraction(tt) if in_flight else 0.0)
+            if self.config.stance_feedforward:
+                unload = min(1.0, tt / traj.stance_duration_s) if traj.stance_duration_s > 0 else 1.0
+                command = JointCommand(joint_angles_rad=q, feedforward_torques_nm=self._feedforward(state, leg, in_flight, unload))
+            else:
+                command = JointCommand.hold(q)
             self.control_time_s += time.perf_counter() - c0
-            state = backend.step(JointCommand.hold(q))
+            state = backend.step(command)
             c0 = time.perf_counter()
             self._update_controllers(body_cmd, state, leg, in_flight, flight_world, flight_body_cmd)
             if self.recorder is not None:

@@ -55,7 +55,7 @@ from stack.dog.kinematics import stance_ik
 from stack.dog.model import PARAMETERS, DogParameters
 from stack.errors import InvalidInputError
 from stack.terrain.heightmap import Heightmap
-from stack.walk.body_targets import BodyTargetConfig, body_heights_m
+from stack.walk.body_targets import BodyTargetConfig, body_heights_m, box_underside_in_world
 from stack.walk.stance import FL, FR, GAIT_ORDER, HL, HR, SafetyConfig, check_steps, support_legs, support_roles
 
 __all__ = [
@@ -158,16 +158,19 @@ class FootholdConfig:
         check_ik: test reachability (switch off only to measure its effect).
         placement_tolerance_m: *our addition, off by default*: the slope feature of a foothold is
             the largest within this radius [m] (feet land ~1 cm off their footholds); 0.
-        contact_slope_limit_rad: *our addition, off by default*: the steepest contact normal of
-            the resting foot (the gradient of the resting surface, not its plane fit) within
-            ``edge_radius_m`` may be at most this [rad]; ``None``: off.
+        contact_slope_limit_rad: *our addition*: the steepest contact normal of the resting foot
+            (the gradient of the resting surface, not its plane fit) within ``edge_radius_m`` may
+            be at most this [rad]; 0.75 (43 deg; ``None``: off). Feet landed on rock rims with
+            36-47 deg contact normals at the foot's centre (the friction cone of 0.8 is 38.7 deg)
+            and slid off by 2-4 cm while carrying load. With the stance legs' static feedforward
+            (``ExecutorConfig.stance_feedforward``), 20 starts per terrain without disturbances:
+            modular rocks 7 -> 9 of 20 reached, truncated rocks 13 -> 17 of 20; 0.7 rad: 1 and 19
+            of 20 (7 modular-rocks starts hit the planner's time limit), 0.8 rad: 7 of 20 modular.
+            Before the feedforward, limits of 0.5-0.6 rad left no plan on the modular rocks.
         contact_slope_cost: *off by default*: extra cost [steps] of a 0.6 rad (34 deg) steepest
-            contact normal, growing with the square; 0. Feet landed on rock rims with 24-47 deg
-            contact normals (the friction cone of 0.8 is 38.7 deg) and slid off, 6.7 cm in one step
-            on the modular rocks without disturbances. A hard limit of 0.5-0.6 rad left no plan on
-            the modular rocks (valid footholds 49 % -> 42 %); limit 0.9 with cost 0.5 planned in
-            1.3-4.7 s unloaded but hit the 5 s limit from every start in the experiment, and the
-            truncated-rocks crossings still fell (5 of 5). Kept as options (``docs/walking.md``).
+            contact normal, growing with the square; 0. Limit 0.9 with cost 0.5 planned in
+            1.3-4.7 s unloaded but hit the 5 s limit from every start of the experiment (before
+            the feedforward; ``docs/walking.md``).
         lateral_cost: *our addition*: extra cost [steps] of a foothold 3 cm sideways off the leg's
             nominal line in the stance frame (grows with the square); 0.3. Without it the stance
             sheared step by step (lateral offsets + snapping) until, after a slip, no step from it
@@ -223,7 +226,7 @@ class FootholdConfig:
     min_foot_separation_m: float = 0.05
     check_ik: bool = True
     placement_tolerance_m: float = 0.0
-    contact_slope_limit_rad: float | None = None
+    contact_slope_limit_rad: float | None = 0.75
     contact_slope_cost: float = 0.0
     lateral_cost: float = 0.3
     max_step_over_m: float | None = 0.05
@@ -581,7 +584,6 @@ def _step_poses(s, leg, nxt, targets, support, roles, weights, margin, height, p
 
 #: The poses :func:`nominal_body_poses` returns, in the order of the rows of one target.
 POSE_NAMES = ("touchdown", "rest", "next_lift_off")
-_UNDERSIDE = np.array([(u, v) for u in np.linspace(-1.0, 1.0, 9) for v in np.linspace(-1.0, 1.0, 5)])
 
 
 def nominal_body_poses(stance: Any, leg: int, targets: Any, config: FootholdConfig = FootholdConfig(), *,
@@ -779,13 +781,11 @@ class LittleDogFootstepModel:
         return np.max(h, axis=1) - top <= self.config.max_step_over_m
 
     def _body_clear(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
-        """``(N,)``: the body box's underside at the nominal poses clears the highest terrain under
-        its footprint (a 9 x 5 grid) by ``min_body_clearance_m``."""
-        length, width, height = self.params.body_size_m
-        g = _UNDERSIDE * np.array([0.5 * length, 0.5 * width])
-        xy = pos[:, None, :2] + np.einsum("nij,kj->nki", rot[:, :2, :2], g)
-        h = self.heightmap.height_at(xy, outside=-np.inf)
-        return pos[:, 2] - 0.5 * height - np.max(h, axis=1) >= self.config.min_body_clearance_m
+        """``(N,)``: the body box's underside at the nominal poses (roll and pitch included)
+        clears the terrain under its footprint (a 9 x 5 grid) by ``min_body_clearance_m``."""
+        under, dz = box_underside_in_world(pos, rot, self.params)
+        h = self.heightmap.height_at(under, outside=-np.inf)
+        return np.min(pos[:, None, 2] + dz - h, axis=1) >= self.config.min_body_clearance_m
 
     def _evaluate(self, s: np.ndarray, leg: int):
         cfg = self.config
