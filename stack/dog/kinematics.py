@@ -46,6 +46,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numba as nb
 import numpy as np
 import pinocchio as pin
 
@@ -315,23 +316,32 @@ def _scalar_constants(params: DogParameters) -> tuple[tuple[float, ...], ...]:
     )
 
 
-def _ik_scalar(i: int, px: float, py: float, pz: float, params: DogParameters) -> tuple[float, float, float, int]:
-    """One target, one leg: the same algorithm as :func:`_ik_core` in plain floats (~10x faster
-    for a single target). Returns ``(q0, q1, q2, reason)``."""
-    hx, hy, hz, e, l1, fx, l2, bend, lo0, lo1, lo2, hi0, hi1, hi2 = _scalar_constants(params)[i]
+@functools.lru_cache(maxsize=8)
+def _scalar_constant_array(params: DogParameters) -> np.ndarray:
+    """``(4, 14)`` the per-leg constants of :func:`_scalar_constants` as one array (numba kernels)."""
+    return np.array(_scalar_constants(params), dtype=np.float64)
+
+
+@nb.njit(cache=True)
+def _ik_leg_kernel(c, px, py, pz):  # pragma: no cover - compiled
+    """One target, one leg (constants ``c (14,)``): :func:`_ik_core`'s algorithm in scalar
+    arithmetic, compiled. Returns ``(q0, q1, q2, reason)``."""
+    hx, hy, hz, e, l1, fx, l2, bend = c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]
+    lo0, lo1, lo2, hi0, hi1, hi2 = c[8], c[9], c[10], c[11], c[12], c[13]
+    nan = math.nan
     if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(pz)):
-        return math.nan, math.nan, math.nan, IK_NOT_FINITE
+        return nan, nan, nan, IK_NOT_FINITE
     vx, vy, vz = px - hx, py - hy, pz - hz
     r2 = vy * vy + vz * vz
     e2 = e * e
     if r2 < e2:
-        return math.nan, math.nan, math.nan, IK_INSIDE_HIP
+        return nan, nan, nan, IK_INSIDE_HIP
     L2 = math.hypot(fx, l2)
     D = (vx * vx + r2 - e2 - l1 * l1 - L2 * L2) / (2.0 * l1 * L2)
     if D > 1.0 + _REACH_TOLERANCE:
-        return math.nan, math.nan, math.nan, IK_TOO_FAR
+        return nan, nan, nan, IK_TOO_FAR
     if D < -1.0 - _REACH_TOLERANCE:
-        return math.nan, math.nan, math.nan, IK_TOO_CLOSE
+        return nan, nan, nan, IK_TOO_CLOSE
     q2 = math.atan2(fx, l2) + bend * math.acos(min(1.0, max(-1.0, D)))
     c2, s2 = math.cos(q2), math.sin(q2)
     psi_k = math.atan2(fx * c2 - l2 * s2, l1 + fx * s2 + l2 * c2)
@@ -339,8 +349,12 @@ def _ik_scalar(i: int, px: float, py: float, pz: float, params: DogParameters) -
     delta = math.acos(min(1.0, max(-1.0, e / math.sqrt(max(r2, e2)))))
     tol = LIMIT_TOLERANCE_RAD
     knee_bad = q2 < lo2 - tol or q2 > hi2 + tol
-    branches = []
-    for sign in (1.0, -1.0):
+    b_q0 = np.empty(2)
+    b_q1 = np.empty(2)
+    b_reason = np.empty(2, dtype=np.int64)
+    b_wz = np.empty(2)
+    for k in range(2):
+        sign = 1.0 if k == 0 else -1.0
         a = alpha + sign * delta
         q0 = a - _TWO_PI * math.floor((a + math.pi) / _TWO_PI)
         wz = -math.sin(q0) * vy + math.cos(q0) * vz
@@ -356,17 +370,35 @@ def _ik_scalar(i: int, px: float, py: float, pz: float, params: DogParameters) -
             reason = IK_KNEE_LIMIT
         else:
             reason = IK_OK
-        branches.append((q0, q1, reason, wz))
-    pref, other = (branches[0], branches[1]) if branches[0][3] <= branches[1][3] else (branches[1], branches[0])
-    if pref[2] == IK_OK:
+        b_q0[k], b_q1[k], b_reason[k], b_wz[k] = q0, q1, reason, wz
+    pref, other = (0, 1) if b_wz[0] <= b_wz[1] else (1, 0)
+    if b_reason[pref] == IK_OK:
         chosen = pref
-    elif other[2] == IK_OK:
+    elif b_reason[other] == IK_OK:
         chosen = other
     else:
-        return math.nan, math.nan, math.nan, max(pref[2], other[2])
-    q0 = min(hi0, max(lo0, chosen[0]))
-    q1 = min(hi1, max(lo1, chosen[1]))
+        return nan, nan, nan, max(b_reason[pref], b_reason[other])
+    q0 = min(hi0, max(lo0, b_q0[chosen]))
+    q1 = min(hi1, max(lo1, b_q1[chosen]))
     return q0, q1, min(hi2, max(lo2, q2)), IK_OK
+
+
+@nb.njit(cache=True)
+def _ik_feet_kernel(C, P, q, reasons):  # pragma: no cover - compiled
+    """Four legs at once: targets ``P (4, 3)`` in the body frame -> ``q (12,)``, ``reasons (4,)``."""
+    for i in range(4):
+        q0, q1, q2, r = _ik_leg_kernel(C[i], P[i, 0], P[i, 1], P[i, 2])
+        q[3 * i] = q0
+        q[3 * i + 1] = q1
+        q[3 * i + 2] = q2
+        reasons[i] = r
+
+
+def _ik_scalar(i: int, px: float, py: float, pz: float, params: DogParameters) -> tuple[float, float, float, int]:
+    """One target, one leg: the same algorithm as :func:`_ik_core` in scalar arithmetic (compiled;
+    ~10x faster than the vectorised path for a single target). Returns ``(q0, q1, q2, reason)``."""
+    q0, q1, q2, reason = _ik_leg_kernel(_scalar_constant_array(params)[i], float(px), float(py), float(pz))
+    return q0, q1, q2, int(reason)
 
 
 def _as_points(x: Any, field_name: str) -> np.ndarray:
@@ -463,14 +495,11 @@ def joint_angles_for_feet(body: BodyPose, positions_feet_in_world: Any, params: 
     f = _as_points(positions_feet_in_world, "positions_feet_in_world")
     if f.shape != (4, 3):
         raise InvalidInputError("positions_feet_in_world", "must have shape (4, 3); use stance_ik for many poses", f.shape)
-    p = body.to_body(f)
+    p = np.ascontiguousarray(body.to_body(f), dtype=np.float64)
     q = np.empty(NUM_JOINTS)
-    bad: list[tuple[int, int]] = []
-    for i in range(4):
-        q0, q1, q2, reason = _ik_scalar(i, float(p[i, 0]), float(p[i, 1]), float(p[i, 2]), params)
-        q[3 * i:3 * i + 3] = (q0, q1, q2)
-        if reason != IK_OK:
-            bad.append((i, reason))
+    reasons = np.empty(4, dtype=np.int64)
+    _ik_feet_kernel(_scalar_constant_array(params), p, q, reasons)
+    bad = [(i, int(r)) for i, r in enumerate(reasons) if r != IK_OK]
     if bad:
         raise UnreachableError(tuple(LEG_NAMES[i] for i, _ in bad), tuple(IK_REASON_NAMES[r] for _, r in bad),
                                p[[i for i, _ in bad]])
