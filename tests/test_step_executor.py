@@ -174,3 +174,33 @@ def test_no_feedforward_when_switched_off():
     stance = measured_stance(backend.state())
     ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.0])
     assert backend.feedforward and all(tau is None for tau in backend.feedforward)
+
+
+def test_a_tipping_robot_puts_its_flight_foot_down_where_it_is():
+    """``tipping_margin_m``: once the centre of mass leaves the support triangle by the margin in
+    flight, the flight foot goes straight down from where it is (not on to its target), the step
+    ends as ``"tipping"`` with the foot on the ground. The trigger is forced here (the fake body
+    cannot tip); ``com_margin_m`` itself is checked above."""
+    from stack.walk.executor import OUTCOME_TIPPING
+
+    backend, ex, rec = executor(ExecutorConfig(tipping_margin_m=0.005, liftoff_com_margin_m=None))
+    stance = measured_stance(backend.state())
+    target = stance[FL] + [0.08, 0.0, 0.0]
+    traj = ex.plan(stance, FL, target)
+    flight_start = traj.stance_duration_s
+    real = ex.com_margin_m
+    t0 = backend.state().time_s
+
+    def margin(state, leg):
+        return -0.02 if state.time_s - t0 >= flight_start + 0.15 else real(state, leg)
+
+    ex.com_margin_m = margin
+    out = ex.execute(stance, FL, target, trajectory=traj)
+    assert out.outcome == OUTCOME_TIPPING
+    landed = out.landed_in_world
+    assert landed[2] == pytest.approx(stance[FL, 2], abs=0.004)  # on the ground again
+    # put down short of its target: where it was when the robot tipped, 0.15 s into the flight
+    assert 0.005 < landed[0] - stance[FL, 0] < 0.07
+    assert out.end_time_s - out.start_time_s < traj.duration_s
+    with pytest.raises(InvalidInputError, match="tipping_margin_m"):
+        ExecutorConfig(tipping_margin_m=-0.01)

@@ -37,6 +37,7 @@ __all__ = [
     "OUTCOME_FALL",
     "OUTCOME_TIMEOUT",
     "OUTCOME_NO_TOUCHDOWN",
+    "OUTCOME_TIPPING",
 ]
 
 #: Body origin above the terrain while walking [m]: the footstep planner's nominal body height
@@ -48,6 +49,7 @@ OUTCOME_UNREACHABLE = "unreachable"
 OUTCOME_FALL = "fall"
 OUTCOME_TIMEOUT = "timeout"
 OUTCOME_NO_TOUCHDOWN = "no_touchdown"
+OUTCOME_TIPPING = "tipping"
 
 
 def measured_stance(state: QuadrupedState, params: DogParameters = PARAMETERS) -> np.ndarray:
@@ -107,6 +109,13 @@ class ExecutorConfig:
             slope limit, ``FootholdConfig.contact_slope_limit_rad``).
         load_transfer_s: how long a foot that has just landed takes to get its full share of the
             load back [s]; 0.2.
+        tipping_margin_m: *our addition*: in the flight phase, once the measured whole-body
+            centre of mass is this far *outside* the support triangle [m] the robot is tipping:
+            the flight foot is put straight down where it is (at the foot speed, the body target
+            stops), the step ends as ``"tipping"`` and the crossing replans from the four feet;
+            0.005. ``None``: off. Rocks crossings, 20 starts without disturbances: truncated 17 ->
+            18, modular 9 -> 14 of 20 reached; 15 with the disturbances: 5 -> 9 and 3 -> 9 of 15
+            (margins 0 and 1 cm: 9 / 10 and 5 / 5 of 15).
         timing: appendix A's timing; walking defaults 0.15 m/s body, 0.5 m/s foot (the faster
             0.3 / 1.0 fell on flat ground: feet land 1-3 cm off, ``docs/walking.md``).
     """
@@ -128,6 +137,7 @@ class ExecutorConfig:
     lift_height_m: float = DEFAULT_LIFT_HEIGHT_M
     stance_feedforward: bool = True
     load_transfer_s: float = 0.2
+    tipping_margin_m: float | None = 0.005
 
     def __post_init__(self) -> None:
         if self.body_controller not in ("none", "I", "II"):
@@ -139,6 +149,9 @@ class ExecutorConfig:
         m = self.liftoff_com_margin_m
         if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not math.isfinite(m)):
             raise InvalidInputError("liftoff_com_margin_m", "must be a finite number [m] or None", m)
+        t = self.tipping_margin_m
+        if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t < 0):
+            raise InvalidInputError("tipping_margin_m", "must be a finite number >= 0 [m] or None", t)
         for name in ("touchdown_extra_s", "touchdown_push_m", "max_step_time_s", "liftoff_wait_s", "lift_height_m", "load_transfer_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -223,6 +236,16 @@ class StepExecutor:
         _, tau = self._kin().stance_forces_and_torques(state.body, state.joint_angles_rad, self._load_shares)
         return tau
 
+    def _resting_height(self, xy: np.ndarray) -> float:
+        """Foot-centre height [m] of a foot resting on the terrain at ``xy`` (flat ground at 0
+        without a heightmap)."""
+        if self.heightmap is None:
+            return float(self.params.foot_radius_m)
+        from stack.walk.footholds import resting_heights
+
+        z = float(resting_heights(self.heightmap, np.asarray(xy, dtype=np.float64)[None, :2], self.params.foot_radius_m)[0])
+        return z if math.isfinite(z) else float(self.params.foot_radius_m)
+
     def com_margin_m(self, state: QuadrupedState, leg: int) -> float:
         """x-y margin [m] of the measured whole-body centre of mass inside the triangle of the
         measured support feet (all but ``leg``); negative outside."""
@@ -292,12 +315,19 @@ class StepExecutor:
         lean_full[2] = 0.0
         lean_step = self.config.timing.max_body_speed_m_s * dt
         limit_s = self.config.max_step_time_s + traj.duration_s / rate_scale + self.config.liftoff_wait_s
+        tipping = self.config.tipping_margin_m
+        drop: np.ndarray | None = None  # [m] where the flight foot is put down once the robot tips
+        drop_ticks = 0
         while True:
             c0 = time.perf_counter()
             tt = min(tau, traj.duration_s)
             cmd = traj.command_at(tt, solve_ik=False)
-            in_flight = bool(cmd.in_flight)
+            in_flight = bool(cmd.in_flight) or drop is not None
             feet_des = cmd.feet_in_world
+            if drop is not None:
+                # tipping: the flight foot goes straight down at the foot speed, the body waits
+                feet_des = feet_des.copy()
+                feet_des[leg] = drop
             if tau >= traj.duration_s and extra_ticks > 0:
                 feet_des = feet_des.copy()
                 feet_des[leg, 2] -= min(self.config.touchdown_push_m, 0.001 * extra_ticks)
@@ -309,8 +339,8 @@ class StepExecutor:
                 fade = 1.0 - float(traj.flight_fraction(tt)) if in_flight else 1.0
                 body_position = body_position + fade * lean
             body_des = BodyPose(position_in_world=body_position, quaternion_xyzw=cmd.body_quaternion_xyzw)
-            q, body_cmd, flight_world, flight_body_cmd = self._command(body_des, feet_des, leg, in_flight,
-                                                                       traj.flight_fraction(tt) if in_flight else 0.0)
+            fraction = 1.0 if drop is not None else (traj.flight_fraction(tt) if in_flight else 0.0)
+            q, body_cmd, flight_world, flight_body_cmd = self._command(body_des, feet_des, leg, in_flight, fraction)
             if self.config.stance_feedforward:
                 unload = min(1.0, tt / traj.stance_duration_s) if traj.stance_duration_s > 0 else 1.0
                 command = JointCommand(joint_angles_rad=q, feedforward_torques_nm=self._feedforward(state, leg, in_flight, unload))
@@ -354,6 +384,27 @@ class StepExecutor:
                             lean = lean_full.copy() if n <= lean_step else lean + d * (lean_step / n)
                         else:
                             gate_timeout = True
+            if drop is not None:
+                drop_ticks += 1
+                step_down = self.config.timing.max_foot_speed_m_s * dt
+                drop = drop.copy()
+                drop[2] = max(drop[2] - step_down, drop_floor)
+                contacts = state.foot_contacts
+                touched = contacts is None or bool(contacts[leg])
+                if touched or drop_ticks >= max_extra + int(round(0.1 / dt)):
+                    outcome = OUTCOME_TIPPING
+                    self.control_time_s += time.perf_counter() - c0
+                    break
+                self.control_time_s += time.perf_counter() - c0
+                continue
+            if in_flight and tipping is not None and self.com_margin_m(state, leg) < -tipping:
+                # the robot tips over the support triangle's edge: put the flight foot down
+                foot = measured_stance(state, self.params)[leg]
+                ground = self._resting_height(foot[:2])
+                drop = foot.copy()
+                drop_floor = ground - self.config.touchdown_push_m
+                self.control_time_s += time.perf_counter() - c0
+                continue
             if in_flight:
                 foot = measured_stance(state, self.params)[leg]
                 rate = float(traj.flight_slowdown_rate(foot, tt))

@@ -43,7 +43,7 @@ TRACE_FORMAT = "stack-dog-trace/1"
 
 #: Step outcomes a trace may hold: executed, refused by the safety monitor, a foot could not
 #: reach its target, the robot fell, the step ran out of time.
-STEP_OUTCOMES: tuple[str, ...] = ("done", "unsafe", "unreachable", "fall", "timeout", "no_touchdown")
+STEP_OUTCOMES: tuple[str, ...] = ("done", "unsafe", "unreachable", "fall", "timeout", "no_touchdown", "tipping")
 
 #: Summary entries every trace has (``finish`` fills what the caller leaves out from the recording).
 SUMMARY_KEYS: tuple[str, ...] = ("reached", "sim_time_s", "planner_invocations", "planning_time_s", "steps",
