@@ -10,8 +10,9 @@ reached, fell; sums with the thesis' numbers beside; ``table3_1.json`` and ``tab
         [--out docs/results] [--quick]
 
 ``--quick``: part (c) with its first two starts, one seed, flat ground, 0.4 m (smoke test).
-**Status**: the rocks crossings do not reach the goal yet (``docs/walking.md``), so parts a, b, d
-measure falls, not the library's benefit.
+**Status** (``docs/step_library.md``): most truncated-rocks crossings reach the goal; most
+modular-rocks crossings (parts a, d) still fall, so those parts compare falls more than the
+library's benefit.
 """
 
 from __future__ import annotations
