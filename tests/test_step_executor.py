@@ -191,8 +191,8 @@ def test_a_tipping_robot_puts_its_flight_foot_down_where_it_is():
     real = ex.com_margin_m
     t0 = backend.state().time_s
 
-    def margin(state, leg):
-        return -0.02 if state.time_s - t0 >= flight_start + 0.15 else real(state, leg)
+    def margin(state, leg, feet_in_world=None):
+        return -0.02 if state.time_s - t0 >= flight_start + 0.15 else real(state, leg, feet_in_world)
 
     ex.com_margin_m = margin
     out = ex.execute(stance, FL, target, trajectory=traj)

@@ -613,6 +613,7 @@ class DogKinematics:
         if bad:
             raise InvalidInputError("urdf_path", "links missing from the URDF", bad)
         self._leg_v_cols = [self.v_index[3 * i:3 * i + 3] for i in range(4)]
+        self._v_cols = np.concatenate([np.arange(6), self.v_index])  # free flyer, then JOINT_NAMES order
         armature = np.zeros(m.nv)
         armature[self.v_index] = params.reflected_inertia()
         m.armature = armature  # reflected motor inertia (the URDF has no field for it)
@@ -681,7 +682,7 @@ class DogKinematics:
         q = self.configuration(body, joint_angles)
         pin.computeJointJacobians(self.pin_model, self.pin_data, q)
         pin.updateFramePlacements(self.pin_model, self.pin_data)
-        cols = np.concatenate([np.arange(6), self.v_index])
+        cols = self._v_cols
         J = np.empty((4, 3, 6 + NUM_JOINTS))
         for i, fid in enumerate(self.foot_frame_ids):
             Jf = pin.getFrameJacobian(self.pin_model, self.pin_data, int(fid), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
@@ -709,7 +710,7 @@ class DogKinematics:
         mass matrix."""
         M = pin.crba(self.pin_model, self.pin_data, self.configuration(body, joint_angles))
         M = np.triu(M) + np.triu(M, 1).T
-        cols = np.concatenate([np.arange(6), self.v_index])
+        cols = self._v_cols
         return M[np.ix_(cols, cols)]
 
     def gravity_torques(self, body: BodyPose, joint_angles: Any) -> np.ndarray:
@@ -745,7 +746,7 @@ class DogKinematics:
         g_full = pin.computeGeneralizedGravity(model, data, q)
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
-        cols = np.concatenate([np.arange(6), self.v_index])
+        cols = self._v_cols
         g = g_full[cols]
         J = np.zeros((4, 3, 6 + NUM_JOINTS))
         for i, fid in enumerate(self.foot_frame_ids):

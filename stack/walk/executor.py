@@ -23,7 +23,7 @@ from stack.walk.body_controller import make_body_controller
 from stack.walk.body_targets import BodyTargetConfig
 from stack.walk.bumpers import BumperConfig
 from stack.walk.flight_controller import FlightFootController
-from stack.walk.footholds import FootholdConfig
+from stack.walk.footholds import FootholdConfig, resting_heights
 from stack.walk.stance import support_legs, triangle_margin
 from stack.walk.step_trajectory import DEFAULT_LIFT_HEIGHT_M, StepTimingConfig, StepTrajectory, plan_step
 
@@ -241,16 +241,15 @@ class StepExecutor:
         without a heightmap)."""
         if self.heightmap is None:
             return float(self.params.foot_radius_m)
-        from stack.walk.footholds import resting_heights
-
         z = float(resting_heights(self.heightmap, np.asarray(xy, dtype=np.float64)[None, :2], self.params.foot_radius_m)[0])
         return z if math.isfinite(z) else float(self.params.foot_radius_m)
 
-    def com_margin_m(self, state: QuadrupedState, leg: int) -> float:
+    def com_margin_m(self, state: QuadrupedState, leg: int, feet_in_world: np.ndarray | None = None) -> float:
         """x-y margin [m] of the measured whole-body centre of mass inside the triangle of the
-        measured support feet (all but ``leg``); negative outside."""
+        measured support feet (all but ``leg``; ``feet_in_world``: the measured stance if already
+        at hand); negative outside."""
         com = self._kin().center_of_mass_in_world(state.body, state.joint_angles_rad)
-        feet = measured_stance(state, self.params)
+        feet = measured_stance(state, self.params) if feet_in_world is None else feet_in_world
         return float(triangle_margin(com[:2], feet[list(support_legs(leg)), :2]))
 
     # ------------------------------------------------------------------ one step
@@ -386,9 +385,7 @@ class StepExecutor:
                             gate_timeout = True
             if drop is not None:
                 drop_ticks += 1
-                step_down = self.config.timing.max_foot_speed_m_s * dt
-                drop = drop.copy()
-                drop[2] = max(drop[2] - step_down, drop_floor)
+                drop[2] = max(drop[2] - self.config.timing.max_foot_speed_m_s * dt, drop_floor)
                 contacts = state.foot_contacts
                 touched = contacts is None or bool(contacts[leg])
                 if touched or drop_ticks >= max_extra + int(round(0.1 / dt)):
@@ -397,16 +394,15 @@ class StepExecutor:
                     break
                 self.control_time_s += time.perf_counter() - c0
                 continue
-            if in_flight and tipping is not None and self.com_margin_m(state, leg) < -tipping:
-                # the robot tips over the support triangle's edge: put the flight foot down
-                foot = measured_stance(state, self.params)[leg]
-                ground = self._resting_height(foot[:2])
-                drop = foot.copy()
-                drop_floor = ground - self.config.touchdown_push_m
-                self.control_time_s += time.perf_counter() - c0
-                continue
             if in_flight:
-                foot = measured_stance(state, self.params)[leg]
+                feet = measured_stance(state, self.params)
+                foot = feet[leg]
+                if tipping is not None and self.com_margin_m(state, leg, feet) < -tipping:
+                    # the robot tips over the support triangle's edge: put the flight foot down
+                    drop = foot.copy()
+                    drop_floor = self._resting_height(foot[:2]) - self.config.touchdown_push_m
+                    self.control_time_s += time.perf_counter() - c0
+                    continue
                 rate = float(traj.flight_slowdown_rate(foot, tt))
                 if rate < 1.0:
                     slow_ticks += 1
