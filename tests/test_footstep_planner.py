@@ -513,7 +513,8 @@ def test_foothold_map_limits_and_costs(rocks_model):
 @pytest.mark.parametrize("kwargs, field", [
     ({"slope_limit_rad": 0.0}, "slope_limit_rad"), ({"slope_limit_rad": 2.0}, "slope_limit_rad"),
     ({"roughness_limit_m": -0.01}, "roughness_limit_m"), ({"edge_limit_m": math.nan}, "edge_limit_m"),
-    ({"snap_radius_m": -0.01}, "snap_radius_m"), ({"forward_m": ()}, "forward_m"),
+    ({"snap_radius_m": -0.01}, "snap_radius_m"), ({"contact_slope_limit_rad": -1.0}, "contact_slope_limit_rad"),
+    ({"contact_slope_limit_rad": math.nan}, "contact_slope_limit_rad"), ({"forward_m": ()}, "forward_m"),
     ({"forward_m": (0.05, -0.02)}, "forward_m"), ({"backward_m": (0.03,)}, "backward_m"),
     ({"lateral_m": (0.03,)}, "lateral_m"), ({"lateral_m": [0.0]}, "lateral_m"),
     ({"nominal_body_height_m": 0.0}, "nominal_body_height_m"), ({"max_stride_m": 0.0}, "max_stride_m"),

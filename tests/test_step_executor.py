@@ -109,7 +109,8 @@ def test_shift_adds_to_the_integrators_and_is_clipped():
 
 
 @pytest.mark.parametrize("field, value", [("liftoff_com_margin_m", float("nan")), ("liftoff_com_margin_m", True),
-                                          ("liftoff_wait_s", -1.0), ("load_transfer_s", -0.1)])
+                                          ("liftoff_wait_s", -1.0), ("load_transfer_s", -0.1),
+                                          ("stance_feedforward", "yes"), ("tipping_margin_m", float("nan"))])
 def test_executor_config_checks_the_new_fields(field, value):
     with pytest.raises(InvalidInputError, match=field):
         ExecutorConfig(**{field: value})

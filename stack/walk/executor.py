@@ -140,6 +140,9 @@ class ExecutorConfig:
     tipping_margin_m: float | None = 0.005
 
     def __post_init__(self) -> None:
+        for name in ("flight_controller", "bumpers", "rebase_integrators", "stance_feedforward"):
+            if not isinstance(getattr(self, name), bool):
+                raise InvalidInputError(name, "must be True or False", getattr(self, name))
         if self.body_controller not in ("none", "I", "II"):
             raise InvalidInputError("body_controller", "must be 'none', 'I' or 'II'", self.body_controller)
         for name in ("body_controller_gain", "flight_controller_gain"):

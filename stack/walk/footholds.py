@@ -238,6 +238,8 @@ class FootholdConfig:
     def __post_init__(self) -> None:
         if self.drop_limit_m is not None:
             _positive("drop_limit_m", self.drop_limit_m)
+        if self.contact_slope_limit_rad is not None:
+            _positive("contact_slope_limit_rad", self.contact_slope_limit_rad)
         for name in ("slope_limit_rad", "roughness_limit_m", "edge_limit_m", "foot_window_m", "edge_radius_m",
                      "nominal_half_length_m", "nominal_half_width_m", "nominal_body_height_m", "max_stride_m"):
             _positive(name, getattr(self, name))
