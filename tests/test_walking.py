@@ -117,3 +117,37 @@ def test_dead_end_check_passes_ordinary_steps():
                               backend_config=__import__("stack.walk.run", fromlist=["x"]).default_backend_config(0, disturbances=False),
                               record=False)
     assert summary["reached"] and summary["planner_invocations"] == 1
+
+
+def test_a_start_stance_inside_the_monitor_but_outside_the_planning_margins_still_gets_a_plan():
+    """The planner plans with stricter rules than the monitor (in-circles 4.2 cm against 4 cm).
+    A settled start stance whose support triangles have 4.1 cm in-circles (the standing start
+    after motion-capture noise can be one) has no step under the planning rules; the first
+    invocation then searches again with the monitor's rules, as a replan does, instead of ending
+    as "no_plan" (seed 3 left 3 of 5 rocks starts without a plan)."""
+    from dataclasses import replace
+
+    from planners.footstep import plan_footsteps
+    from stack.dog.pybullet_backend import PyBulletBackendConfig, PyBulletQuadrupedBackend, standing_start
+    from stack.dog.backend import JointCommand
+    from stack.terrain.registry import load_registered_heightmap
+    from stack.walk.crossing import CrossingConfig, cross_terrain
+    from stack.walk.executor import measured_stance
+    from stack.walk.footholds import LittleDogFootstepModel
+    from stack.walk.stance import GAIT_ORDER, incircle_radius, support_legs
+
+    hm = load_registered_heightmap("flat")
+    cfg = CrossingConfig(max_sim_time_s=0.5)
+    with PyBulletQuadrupedBackend(hm, PyBulletBackendConfig(seed=0)) as backend:
+        surface = backend.terrain_heightmap
+        body, q = standing_start(surface, xy_in_world=(0.3, 0.3), yaw_rad=0.0, params=backend.params, half_width_m=0.074)
+        backend.reset(body=body, joint_angles_rad=q)
+        for _ in range(30):
+            state = backend.step(JointCommand.hold(q))
+        stance = measured_stance(state)
+        radii = [incircle_radius(stance[list(support_legs(i))]) for i in range(4)]
+        assert cfg.safety.min_incircle_radius_m < min(radii) < cfg.plan_safety.min_incircle_radius_m, radii
+        strict = LittleDogFootstepModel(surface, (1.0, 0.3), config=replace(cfg.footholds, safety=cfg.plan_safety))
+        assert not plan_footsteps(strict, stance, GAIT_ORDER[0], cfg.planner).found
+        result = cross_terrain(backend, surface, (1.0, 0.3), config=cfg)
+    assert result.status == "time_limit" and result.planner_invocations == 1 and result.steps >= 1

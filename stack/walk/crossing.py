@@ -291,10 +291,11 @@ def cross_terrain(
             # with a step library the first plan may come after library steps: any leg then)
             firsts = expected_leg if steps == 0 else tuple(gait[(k + j) % 4] for j in range(4))
             plan = plan_footsteps(model, stance, firsts, config.planner)
-            if not plan.found and steps > 0:
+            if not plan.found:
                 # the measured stance itself may break the planner's margins (a slip, a rolled
-                # foot): the same invocation searches again with the monitor's rules, so the
-                # robot can step out of it (both searches count in the planning time)
+                # foot, or at the start the settled stance with its motion-capture noise): the
+                # same invocation searches again with the monitor's rules, so the robot can step
+                # out of it (both searches count in the planning time)
                 plan = plan_footsteps(monitor, stance, firsts, config.planner)
             dt_plan = time.perf_counter() - p0
             planning_time += dt_plan
