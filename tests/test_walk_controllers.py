@@ -493,3 +493,51 @@ def test_bumper_input_checks():
         bumpers.body_correction(standing_pose())
     with pytest.raises(InvalidInputError):
         bumpers.body_correction(standing_pose(), joint_angles_rad=Q_STAND, feet_in_world=np.zeros((4, 3)))
+
+
+def test_compiled_bumper_tick_equals_the_numpy_path():
+    """The compiled common case of ``body_correction`` (and of ``solve_legs``) against the numpy
+    path, tick by tick over a sequence of targets on rough ground (spheres in and out of the
+    terrain, flight and stance feet, the leaky correction carried over)."""
+    rng = np.random.default_rng(11)
+    xs = np.arange(-0.3, 0.3 + 1e-9, 0.005)
+    X_, Y_ = np.meshgrid(xs, xs)
+    H = 0.03 * np.sin(25.0 * X_) * np.cos(19.0 * Y_) + 0.02 * rng.random(X_.shape)
+    hm = heightmap_from_arrays(H, 0.005, (-0.3, -0.3))
+    fast, ref = VirtualBumpers(hm), VirtualBumpers(hm)
+    feet_w = standing_pose().to_world(FEET_STAND_IN_BODY)
+    compiled = []
+    original = fast._body_correction_compiled
+    fast._body_correction_compiled = lambda *args: compiled.append(original(*args)) or compiled[-1]
+    hits = 0
+    for k in range(400):
+        target = standing_pose(dx=0.02 * math.sin(0.05 * k), dy=0.01 * math.cos(0.07 * k), dz=-0.05 + 0.03 * math.sin(0.031 * k),
+                               roll=0.1 * math.sin(0.04 * k), pitch=0.1 * math.cos(0.05 * k), yaw=0.05)
+        stance = np.ones(4, dtype=bool)
+        if k % 3:
+            stance[k % 4] = False
+        fraction = (k % 50) / 49.0
+        feet = feet_w + rng.normal(scale=0.01, size=(4, 3))
+        a = fast.body_correction(target, feet_in_world=feet, stance_mask=stance, flight_phase_fraction=fraction)
+        blend = flight_blend_weight(fraction, ref.config.flight_blend_start)
+        b = ref._body_correction_numpy(target, np.asarray(feet, dtype=np.float64), stance, blend, 0.01)
+        hits += int(b.contact.in_collision.any())
+        np.testing.assert_allclose(a.feet_in_body, b.feet_in_body, atol=1e-12)
+        np.testing.assert_allclose(a.body_target.as_array(), b.body_target.as_array(), atol=1e-12)
+        np.testing.assert_allclose(a.contact.centers_in_world, b.contact.centers_in_world, atol=1e-12)
+        np.testing.assert_allclose(a.contact.penetration_m, b.contact.penetration_m, atol=1e-12)
+        np.testing.assert_allclose(a.contact.normal_in_world, b.contact.normal_in_world, atol=1e-12)
+        np.testing.assert_allclose(a.force_in_world_n, b.force_in_world_n, atol=1e-9)
+        np.testing.assert_allclose(a.torque_in_world_nm, b.torque_in_world_nm, atol=1e-9)
+        np.testing.assert_allclose(a.reach_forces_in_world_n, b.reach_forces_in_world_n, atol=1e-9)
+        assert a.reachable.tolist() == b.reachable.tolist()
+        assert a.correction_z_m == pytest.approx(b.correction_z_m, abs=1e-12)
+        np.testing.assert_allclose(a.correction_rotation_in_world_rad, b.correction_rotation_in_world_rad, atol=1e-12)
+        ref._z_m, ref._rotvec = fast._z_m, fast._rotvec.copy()  # same state into the next tick
+        x = a.feet_in_body + rng.normal(scale=0.005, size=(4, 3))
+        q_fast, reach_fast, ok_fast = fast.solve_legs(x)
+        q_ref, reach_ref, ok_ref = VirtualBumpers._solve_legs_numpy(fast, x)
+        np.testing.assert_allclose(q_fast, q_ref, atol=1e-12)
+        np.testing.assert_allclose(reach_fast, reach_ref, atol=1e-12)
+        assert ok_fast.tolist() == ok_ref.tolist()
+    assert hits > 50 and 100 < sum(r is not None for r in compiled) < 400  # both paths taken

@@ -42,11 +42,20 @@ import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 
+import numba as nb
 import numpy as np
 
-from stack.dog.kinematics import UnreachableError, foot_positions_in_body, joint_angles_for_feet, stance_ik
+from stack.dog.kinematics import (
+    UnreachableError,
+    _ik_leg_kernel,
+    _scalar_constant_array,
+    foot_positions_in_body,
+    joint_angles_for_feet,
+    stance_ik,
+)
 from stack.dog.model import LINK_NAMES, NUM_JOINTS, PARAMETERS, BodyPose, DogParameters, as_joint_angles
 from stack.errors import InvalidInputError
+from stack.terrain.queries import _closest_points_kernel
 from stack.walk.body_controller import NOMINAL_TICK_S, check_dt, check_points, check_pose, check_stance_mask, interpolate_poses
 
 __all__ = [
@@ -406,11 +415,16 @@ class VirtualBumpers:
         self._hip_in_body = np.stack([g.position_hip_roll_in_body for g in params.legs()])
         lateral = np.array([g.position_hip_pitch_in_hip[1] for g in params.legs()])
         self._stretch_sq = lateral ** 2 + (params.upper_leg_length_m + params.lower_leg_length_m) ** 2
+        self._ik_constants = _scalar_constant_array(params)
+        self._leg_frames = _leg_offsets(params)
         if self.config.query == "grid":
             from stack.terrain.queries import grid_sphere_queries
 
             self._grid = grid_sphere_queries
             self.mesh = mesh
+            hm = self.heightmap
+            self._grid_args = (np.ascontiguousarray(hm.heights_m, dtype=np.float64), float(hm.resolution_m),
+                               float(hm.origin_in_world[0]), float(hm.origin_in_world[1]))
         else:
             import fcl
 
@@ -514,6 +528,16 @@ class VirtualBumpers:
         return self._solve_legs(check_points(feet_in_body, "feet_in_body", (4, 3)))
 
     def _solve_legs(self, feet_in_body: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        margin = self.config.reach_margin_m
+        anchor = self._anchor_in_body
+        q = np.empty(NUM_JOINTS)
+        if _comfortable_ik_kernel(np.ascontiguousarray(feet_in_body), anchor, self._hip_in_body, self._stretch_sq,
+                                  float(margin), self._ik_constants, q):
+            return q, feet_in_body.copy(), np.ones(4, dtype=bool)  # the common case, compiled
+        return self._solve_legs_numpy(feet_in_body)
+
+    def _solve_legs_numpy(self, feet_in_body: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`solve_legs` in numpy, every case (the reference of the compiled common case)."""
         margin = self.config.reach_margin_m
         anchor = self._anchor_in_body
         ray = feet_in_body - anchor
@@ -626,6 +650,48 @@ class VirtualBumpers:
         cfg = self.config
         blend = flight_blend_weight(flight_phase_fraction, cfg.flight_blend_start)
         dt = check_dt(dt_s)
+        if cfg.query == "grid":
+            fast = self._body_correction_compiled(target, X, stance, blend, dt)
+            if fast is not None:
+                return fast
+        return self._body_correction_numpy(target, X, stance, blend, dt)
+
+    def _body_correction_compiled(self, target: BodyPose, X: np.ndarray, stance: np.ndarray, blend: float,
+                                  dt: float) -> BumperResult | None:
+        """The tick's common case in one compiled call (:func:`_correction_kernel`); None when it
+        needs the numpy path (a foot near or beyond its reach, a centre on the surface)."""
+        cfg = self.config
+        scale = dt / NOMINAL_TICK_S
+        gains = np.array((cfg.stiffness_n_per_m, cfg.position_gain_m_per_n * scale, cfg.rotation_gain_rad_per_n_m * scale,
+                          cfg.max_step_z_m * scale, cfg.max_step_rotation_rad * scale, cfg.max_offset_z_m,
+                          cfg.max_rotation_rad, math.exp(-dt / cfg.release_time_s)))
+        n = self.radii_m.shape[0]
+        feet_b, q = np.empty((4, 3)), np.empty(NUM_JOINTS)
+        centers, depth, normal, forces = np.empty((n, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+        force, torque, state = np.empty(3), np.empty(3), np.empty(4)
+        p_o, R_o, feet_out = np.empty(3), np.empty((3, 3)), np.empty((4, 3))
+        hip, pitch, knee, foot = self._leg_frames
+        H, res, ox, oy = self._grid_args
+        status = _correction_kernel(
+            target.position_in_world, target.rotation, np.ascontiguousarray(X), stance, float(blend), float(self._z_m),
+            self._rotvec, self._anchor_in_body, self._hip_in_body, self._stretch_sq, float(cfg.reach_margin_m),
+            self._ik_constants, hip, pitch, knee, foot, self._link_index, self._offsets, self.radii_m,
+            H, res, ox, oy, gains, feet_b, q, centers, depth, normal, forces, force, torque, state, p_o, R_o, feet_out)
+        if status != FAST_OK:
+            return None
+        self._z_m = float(state[0])
+        self._rotvec = state[1:].copy()
+        corrected = target if self._z_m == 0.0 and not self._rotvec.any() else BodyPose.from_rotation(p_o, R_o)
+        contact = BumperContact(centers_in_world=centers, penetration_m=depth, normal_in_world=normal,
+                                sphere_forces_in_world_n=forces, force_in_world_n=force.copy(), torque_in_world_nm=torque.copy())
+        return BumperResult(body_target=corrected, feet_in_body=feet_out, reachable=np.ones(4, dtype=bool), contact=contact,
+                            reach_forces_in_world_n=np.zeros((4, 3)), force_in_world_n=force, torque_in_world_nm=torque,
+                            correction_z_m=self._z_m, correction_rotation_in_world_rad=self._rotvec.copy())
+
+    def _body_correction_numpy(self, target: BodyPose, X: np.ndarray, stance: np.ndarray, blend: float,
+                               dt: float) -> BumperResult:
+        """The tick in numpy, every case (the reference of the compiled path)."""
+        cfg = self.config
         scale = dt / NOMINAL_TICK_S
 
         p_t, R_t = target.position_in_world, target.rotation
@@ -668,3 +734,207 @@ def _clip_norm(v: np.ndarray, limit: float) -> None:
     n = math.sqrt(float(v @ v))
     if n > limit:
         v *= limit / n
+
+
+# --------------------------------------------------------------------------- compiled tick
+# The common case of a control tick in scalar arithmetic, compiled (numba): every foot target
+# comfortably inside its leg's reach and solved by the closed-form IK, no sphere centre exactly
+# on the surface. The same algorithm as the numpy path (``VirtualBumpers._body_correction_numpy``,
+# the reference: the tests hold the two to 1e-12); any other case falls back to it.
+FAST_OK = 0  # the compiled tick's answer is complete
+FAST_FALLBACK = 1  # a foot near or beyond its reach, a joint limit, or a degenerate normal: use numpy
+
+
+@nb.njit(cache=True, inline="always")
+def _rotvec_to_matrix(vx, vy, vz, w, R):  # pragma: no cover - compiled
+    """``R (3, 3)`` = :func:`rotation_from_vector` of ``w * (vx, vy, vz)`` (Rodrigues)."""
+    vx, vy, vz = w * vx, w * vy, w * vz
+    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
+    if angle < 1e-12:
+        for i in range(3):
+            for j in range(3):
+                R[i, j] = 1.0 if i == j else 0.0
+        return
+    kx, ky, kz = vx / angle, vy / angle, vz / angle
+    s, c1 = math.sin(angle), 1.0 - math.cos(angle)
+    # K = [[0, -kz, ky], [kz, 0, -kx], [-ky, kx, 0]], K @ K = k k^T - I
+    R[0, 0] = 1.0 + c1 * (kx * kx - 1.0)
+    R[0, 1] = -s * kz + c1 * kx * ky
+    R[0, 2] = s * ky + c1 * kx * kz
+    R[1, 0] = s * kz + c1 * kx * ky
+    R[1, 1] = 1.0 + c1 * (ky * ky - 1.0)
+    R[1, 2] = -s * kx + c1 * ky * kz
+    R[2, 0] = -s * ky + c1 * kx * kz
+    R[2, 1] = s * kx + c1 * ky * kz
+    R[2, 2] = 1.0 + c1 * (kz * kz - 1.0)
+
+
+@nb.njit(cache=True)
+def _pose_kernel(p_t, R_t, z_m, rotvec, weight, p, R):  # pragma: no cover - compiled
+    """``VirtualBumpers._pose``: ``p = p_t + (0, 0, weight z)``, ``R = rot(weight rotvec) R_t``."""
+    Rw = np.empty((3, 3))
+    _rotvec_to_matrix(rotvec[0], rotvec[1], rotvec[2], weight, Rw)
+    p[0], p[1], p[2] = p_t[0], p_t[1], p_t[2] + weight * z_m
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = Rw[i, 0] * R_t[0, j] + Rw[i, 1] * R_t[1, j] + Rw[i, 2] * R_t[2, j]
+
+
+@nb.njit(cache=True)
+def _feet_in_body_kernel(p_t, R_t, z_m, rotvec, p, R, X, stance, blend, out):  # pragma: no cover - compiled
+    """``VirtualBumpers._feet_in_body``: stance feet ``R^T (X - p)``, the others at the blended pose."""
+    pb = np.empty(3)
+    Rb = np.empty((3, 3))
+    blended = False
+    for i in range(4):
+        if stance[i]:
+            P, M = p, R
+        else:
+            if not blended:
+                _pose_kernel(p_t, R_t, z_m, rotvec, blend, pb, Rb)
+                blended = True
+            P, M = pb, Rb
+        dx, dy, dz = X[i, 0] - P[0], X[i, 1] - P[1], X[i, 2] - P[2]
+        for j in range(3):
+            out[i, j] = dx * M[0, j] + dy * M[1, j] + dz * M[2, j]
+
+
+@nb.njit(cache=True)
+def _comfortable_ik_kernel(feet, anchor, hip, stretch_sq, margin, C, q):  # pragma: no cover - compiled
+    """:meth:`VirtualBumpers.solve_legs`'s common case: every target at least ``margin`` inside the
+    stretched leg along the ray from its anchor, and solved by the closed-form IK. Fills
+    ``q (12,)``; False (q unusable) otherwise."""
+    for i in range(4):
+        rx, ry, rz = feet[i, 0] - anchor[i, 0], feet[i, 1] - anchor[i, 1], feet[i, 2] - anchor[i, 2]
+        length = math.sqrt(rx * rx + ry * ry + rz * rz)
+        if length > 1e-12:
+            ux, uy, uz = rx / length, ry / length, rz / length
+        else:
+            ux, uy, uz = 0.0, 0.0, 0.0
+        vx, vy, vz = anchor[i, 0] - hip[i, 0], anchor[i, 1] - hip[i, 1], anchor[i, 2] - hip[i, 2]
+        vu = vx * ux + vy * uy + vz * uz
+        c = vx * vx + vy * vy + vz * vz - stretch_sq[i]
+        edge = -vu + math.sqrt(max(vu * vu - c, 0.0))
+        if not edge >= length + margin:
+            return False
+    for i in range(4):
+        q0, q1, q2, reason = _ik_leg_kernel(C[i], feet[i, 0], feet[i, 1], feet[i, 2])
+        if reason != 0:
+            return False
+        q[3 * i], q[3 * i + 1], q[3 * i + 2] = q0, q1, q2
+    return True
+
+
+@nb.njit(cache=True)
+def _sphere_centers_kernel(q, hip, pitch, knee, foot, link_index, offsets, p, R, centers):  # pragma: no cover - compiled
+    """``VirtualBumpers._centers``: bumper centres in the world from the closed-form link frames
+    (:func:`link_frames_in_body`) at joint angles ``q (12,)`` and the body at ``(p, R)``."""
+    pos = np.zeros((17, 3))
+    rot = np.zeros((17, 3, 3))
+    for k in range(3):
+        rot[0, k, k] = 1.0
+    for i in range(4):
+        c0, s0 = math.cos(q[3 * i]), math.sin(q[3 * i])
+        c1, s1 = math.cos(q[3 * i + 1]), math.sin(q[3 * i + 1])
+        c2, s2 = math.cos(q[3 * i + 2]), math.sin(q[3 * i + 2])
+        rx = np.array(((1.0, 0.0, 0.0), (0.0, c0, -s0), (0.0, s0, c0)))
+        ry1 = np.array(((c1, 0.0, s1), (0.0, 1.0, 0.0), (-s1, 0.0, c1)))
+        ry2 = np.array(((c2, 0.0, s2), (0.0, 1.0, 0.0), (-s2, 0.0, c2)))
+        ru = np.zeros((3, 3))
+        rl = np.zeros((3, 3))
+        for a in range(3):
+            for b in range(3):
+                ru[a, b] = rx[a, 0] * ry1[0, b] + rx[a, 1] * ry1[1, b] + rx[a, 2] * ry1[2, b]
+        for a in range(3):
+            for b in range(3):
+                rl[a, b] = ru[a, 0] * ry2[0, b] + ru[a, 1] * ry2[1, b] + ru[a, 2] * ry2[2, b]
+        h, u, lo, f = 1 + 4 * i, 2 + 4 * i, 3 + 4 * i, 4 + 4 * i
+        for a in range(3):
+            pos[h, a] = hip[i, a]
+            pos[u, a] = hip[i, a] + rx[a, 0] * pitch[i, 0] + rx[a, 1] * pitch[i, 1] + rx[a, 2] * pitch[i, 2]
+        for a in range(3):
+            pos[lo, a] = pos[u, a] + ru[a, 0] * knee[i, 0] + ru[a, 1] * knee[i, 1] + ru[a, 2] * knee[i, 2]
+        for a in range(3):
+            pos[f, a] = pos[lo, a] + rl[a, 0] * foot[i, 0] + rl[a, 1] * foot[i, 1] + rl[a, 2] * foot[i, 2]
+        for a in range(3):
+            for b in range(3):
+                rot[h, a, b] = rx[a, b]
+                rot[u, a, b] = ru[a, b]
+                rot[lo, a, b] = rl[a, b]
+                rot[f, a, b] = rl[a, b]
+    for s in range(link_index.shape[0]):
+        L = link_index[s]
+        o = offsets[s]
+        b = np.empty(3)
+        for a in range(3):
+            b[a] = pos[L, a] + rot[L, a, 0] * o[0] + rot[L, a, 1] * o[1] + rot[L, a, 2] * o[2]
+        for a in range(3):
+            centers[s, a] = b[0] * R[a, 0] + b[1] * R[a, 1] + b[2] * R[a, 2] + p[a]
+
+
+@nb.njit(cache=True)
+def _correction_kernel(p_t, R_t, X, stance, blend, z_m, rotvec,
+                       anchor, hip_in_body, stretch_sq, margin, C,
+                       hip, pitch, knee, foot, link_index, offsets, radii,
+                       H, res, ox, oy, gains,
+                       feet_b, q, centers, depth, normal, forces, force, torque,
+                       new_state, p_o, R_o, feet_out):  # pragma: no cover - compiled
+    """One tick of :meth:`VirtualBumpers.body_correction` in its common case (no reach force).
+
+    ``gains``: ``(stiffness, position gain * scale, rotation gain * scale, max step z, max step
+    rotation, max offset z, max rotation, decay)``. Fills the output arrays (``new_state`` =
+    ``(z, rotvec)`` after the tick) and returns :data:`FAST_OK`, or :data:`FAST_FALLBACK` with
+    nothing of the controller's state touched."""
+    p = np.empty(3)
+    R = np.empty((3, 3))
+    _pose_kernel(p_t, R_t, z_m, rotvec, 1.0, p, R)
+    _feet_in_body_kernel(p_t, R_t, z_m, rotvec, p, R, X, stance, blend, feet_b)
+    if not _comfortable_ik_kernel(feet_b, anchor, hip_in_body, stretch_sq, margin, C, q):
+        return FAST_FALLBACK
+    _sphere_centers_kernel(q, hip, pitch, knee, foot, link_index, offsets, p, R, centers)
+    points, inside = _closest_points_kernel(H, res, ox, oy, centers, radii, 0.0)
+    stiffness = gains[0]
+    fx, fy, fz, tx, ty, tz = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    for s in range(centers.shape[0]):
+        cx, cy, cz = centers[s, 0], centers[s, 1], centers[s, 2]
+        ox_, oy_, oz_ = cx - points[s, 0], cy - points[s, 1], cz - points[s, 2]
+        gap = math.sqrt(ox_ * ox_ + oy_ * oy_ + oz_ * oz_)
+        d, nx_, ny_, nz_ = 0.0, 0.0, 0.0, 0.0
+        if math.isfinite(gap):
+            if not gap > 1e-12:
+                return FAST_FALLBACK  # centre on the surface: the numpy path takes the surface normal
+            distance = (-gap if inside[s] else gap) - radii[s]
+            if -distance > 0.0:
+                d = -distance
+                sign = -1.0 if inside[s] else 1.0
+                nx_, ny_, nz_ = sign * ox_ / gap, sign * oy_ / gap, sign * oz_ / gap
+        depth[s] = d
+        normal[s, 0], normal[s, 1], normal[s, 2] = nx_, ny_, nz_
+        k = stiffness * d
+        gx, gy, gz = k * nx_, k * ny_, k * nz_
+        forces[s, 0], forces[s, 1], forces[s, 2] = gx, gy, gz
+        fx, fy, fz = fx + gx, fy + gy, fz + gz
+        rx, ry, rz = cx - p[0], cy - p[1], cz - p[2]
+        tx += ry * gz - rz * gy
+        ty += rz * gx - rx * gz
+        tz += rx * gy - ry * gx
+    force[0], force[1], force[2] = fx, fy, fz
+    torque[0], torque[1], torque[2] = tx, ty, tz
+    pos_gain, rot_gain, step_z, step_rot, max_z, max_rot, decay = gains[1], gains[2], gains[3], gains[4], gains[5], gains[6], gains[7]
+    dz = min(step_z, max(-step_z, pos_gain * fz))
+    ax, ay, az = rot_gain * tx, rot_gain * ty, rot_gain * tz
+    n = math.sqrt(ax * ax + ay * ay + az * az)
+    if n > step_rot:
+        f = step_rot / n
+        ax, ay, az = ax * f, ay * f, az * f
+    z_new = min(max_z, max(-max_z, decay * z_m + dz))
+    wx, wy, wz = decay * rotvec[0] + ax, decay * rotvec[1] + ay, decay * rotvec[2] + az
+    n = math.sqrt(wx * wx + wy * wy + wz * wz)
+    if n > max_rot:
+        f = max_rot / n
+        wx, wy, wz = wx * f, wy * f, wz * f
+    new_state[0], new_state[1], new_state[2], new_state[3] = z_new, wx, wy, wz
+    w = new_state[1:]
+    _pose_kernel(p_t, R_t, z_new, w, 1.0, p_o, R_o)
+    _feet_in_body_kernel(p_t, R_t, z_new, w, p_o, R_o, X, stance, blend, feet_out)
+    return FAST_OK
