@@ -536,3 +536,30 @@ def test_static_feedforward_removes_the_pd_sag_while_standing(flat_backend):
     assert np.allclose(errors[False][:, 1:], tau_static[:, 1:] / kp[:, 1:], rtol=0.25)
     assert np.all(errors[True][:, 1:] < errors[False][:, 1:] / 10.0)
     assert heights[True] > heights[False] + 1e-3
+
+
+def test_compiled_motion_capture_math_equals_the_numpy_helpers():
+    """The backend's compiled orientation noise and twist-from-poses against the numpy helpers
+    (``_rotation_from_vector``, ``quaternion_xyzw_from_rotation``, ``_rotation_vector``), also
+    near a half turn."""
+    from stack.dog.model import quaternion_xyzw_from_rotation
+    from stack.dog.pybullet_backend import (
+        _noisy_rotation_kernel,
+        _relative_rotation_vector_kernel,
+        _rotation_from_vector,
+        _rotation_vector,
+    )
+
+    rng = np.random.default_rng(5)
+    for k in range(300):
+        R = _rotation_from_vector(rng.normal(size=3))
+        v = rng.normal(scale=[0.005, 1.0, 3.0][k % 3], size=3)
+        out, quat = np.empty((3, 3)), np.empty(4)
+        _noisy_rotation_kernel(v, R, out, quat)
+        np.testing.assert_allclose(out, _rotation_from_vector(v) @ R, atol=1e-14)
+        np.testing.assert_allclose(quat, quaternion_xyzw_from_rotation(out), atol=1e-14)
+        step = [1e-8, 0.01, 0.5, math.pi - 1e-7][k % 4] * (v / np.linalg.norm(v))
+        prev = _rotation_from_vector(step).T @ R
+        w = np.empty(3)
+        _relative_rotation_vector_kernel(R, prev, 0.002, w)
+        np.testing.assert_allclose(w, _rotation_vector(R @ prev.T) / 0.002, rtol=1e-9, atol=1e-9)

@@ -262,3 +262,34 @@ def test_a1_reports_the_legs_that_cannot_reach():
     assert info.value.legs == ("FR", "HR") and np.allclose(info.value.targets, result.positions_feet_in_body[[1, 3]])
     with pytest.raises(InvalidInputError):
         K.joint_angles_for_feet(home, footholds[:3])
+
+
+def test_single_configuration_fk_and_placed_leg_ik_are_the_vectorised_ones_bit_for_bit():
+    """``foot_positions_in_body`` on one ``(12,)`` configuration (compiled scalar path) equals the
+    vectorised path exactly; ``_ik_legs_near_kernel`` equals per-leg ``solve_leg_ik`` with the
+    branch check."""
+    from stack.dog.kinematics import UnreachableError, _ik_legs_near_kernel, _scalar_constant_array, foot_positions_in_body, solve_leg_ik
+
+    rng = np.random.default_rng(2)
+    lo, hi = PARAMETERS.lower_limits(), PARAMETERS.upper_limits()
+    for _ in range(500):
+        q = rng.uniform(lo, hi)
+        fast = foot_positions_in_body(q)
+        np.testing.assert_array_equal(fast, foot_positions_in_body(q[None, :])[0])
+        targets = fast + rng.normal(scale=0.02, size=(4, 3))
+        offset = rng.random(4) < 0.8
+        got = q.copy()
+        skipped = _ik_legs_near_kernel(_scalar_constant_array(PARAMETERS), targets, offset, got, 0.5)
+        want, n = q.copy(), 0
+        for i in np.flatnonzero(offset):
+            try:
+                placed = solve_leg_ik(int(i), targets[i])
+            except UnreachableError:
+                n += 1
+                continue
+            if np.abs(placed - q[3 * i:3 * i + 3]).max() > 0.5:
+                n += 1
+                continue
+            want[3 * i:3 * i + 3] = placed
+        np.testing.assert_array_equal(got, want)
+        assert skipped == n

@@ -225,11 +225,45 @@ def leg_forward_kinematics(leg: str | int, leg_joint_angles: Any, params: DogPar
 
 def foot_positions_in_body(joint_angles: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
     """Closed-form FK of all feet: ``(..., 12)`` [rad] -> ``(..., 4, 3)`` foot-sphere centres in the
-    body frame [m] (vectorised; equals Pinocchio's FK, see the tests)."""
+    body frame [m] (vectorised; equals Pinocchio's FK, see the tests). One configuration
+    ``(12,)`` (the control loop's case) takes a compiled scalar path with the same arithmetic
+    (bit-identical to the vectorised one, tests)."""
     q = as_joint_angles(joint_angles)
+    if q.shape == (NUM_JOINTS,):
+        out = np.empty((4, 3))
+        _fk_feet_kernel(_fk_constant_array(params), np.ascontiguousarray(q), out)
+        return out
     q = q.reshape(*q.shape[:-1], 4, 3)
     k = _leg_constants(params)
     return _fk_core(q, k["hip"], k["e"], k["l1"], k["fx"], k["l2"])
+
+
+@functools.lru_cache(maxsize=8)
+def _fk_constant_array(params: DogParameters) -> np.ndarray:
+    """``(4, 7)`` per-leg FK constants ``(hip x, y, z, e, l1, fx, l2)`` for :func:`_fk_feet_kernel`."""
+    k = _leg_constants(params)
+    out = np.ascontiguousarray(np.column_stack([k["hip"], k["e"], k["l1"], k["fx"], k["l2"]]), dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+@nb.njit(cache=True)
+def _fk_feet_kernel(C, q, out):  # pragma: no cover - compiled
+    """:func:`_fk_core` for one configuration ``q (12,)`` in scalar arithmetic, the same operations
+    in the same order: ``out (4, 3)`` foot-sphere centres in the body frame [m]."""
+    for i in range(4):
+        hx, hy, hz, e, l1, fx, l2 = C[i, 0], C[i, 1], C[i, 2], C[i, 3], C[i, 4], C[i, 5], C[i, 6]
+        q0, q1, q2 = q[3 * i], q[3 * i + 1], q[3 * i + 2]
+        c2, s2 = math.cos(q2), math.sin(q2)
+        ax = fx * c2 - l2 * s2
+        az = -l1 - fx * s2 - l2 * c2
+        c1, s1 = math.cos(q1), math.sin(q1)
+        wx = ax * c1 + az * s1
+        wz = -ax * s1 + az * c1
+        c0, s0 = math.cos(q0), math.sin(q0)
+        out[i, 0] = wx + hx
+        out[i, 1] = (c0 * e - s0 * wz) + hy
+        out[i, 2] = (s0 * e + c0 * wz) + hz
 
 
 def knee_positions_in_body(joint_angles: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
@@ -392,6 +426,29 @@ def _ik_feet_kernel(C, P, q, reasons):  # pragma: no cover - compiled
         q[3 * i + 1] = q1
         q[3 * i + 2] = q2
         reasons[i] = r
+
+
+@nb.njit(cache=True)
+def _ik_legs_near_kernel(C, targets, offset, q, max_change):  # pragma: no cover - compiled
+    """For each leg with ``offset[i]``: the closed-form IK (:func:`solve_leg_ik`) of its target
+    ``targets[i]`` (body frame [m]) replaces the leg's three angles in ``q (12,)``, unless it is
+    unreachable or moves a joint by more than ``max_change`` [rad] (another IK branch). Returns
+    how many legs were skipped (the backend's foot-placement noise)."""
+    skipped = 0
+    for i in range(4):
+        if not offset[i]:
+            continue
+        a, b, c, reason = _ik_leg_kernel(C[i], targets[i, 0], targets[i, 1], targets[i, 2])
+        if reason != 0:
+            skipped += 1
+            continue
+        x, y, z = q[3 * i], q[3 * i + 1], q[3 * i + 2]
+        if max(abs(a - x), abs(b - y), abs(c - z)) > max_change:
+            skipped += 1
+            continue
+        q[3 * i], q[3 * i + 1], q[3 * i + 2] = a, b, c
+    return skipped
+
 
 
 def _ik_scalar(i: int, px: float, py: float, pz: float, params: DogParameters) -> tuple[float, float, float, int]:

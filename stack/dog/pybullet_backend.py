@@ -51,6 +51,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
+import numba as nb
 import numpy as np
 
 from stack._pybullet import pybullet as p
@@ -75,7 +76,6 @@ from stack.dog.model import (
     BodyPose,
     DogParameters,
     as_joint_angles,
-    quaternion_xyzw_from_rotation,
     rotation_from_rpy,
     urdf_xml,
 )
@@ -472,6 +472,88 @@ def _rotation_from_vector(v: np.ndarray) -> np.ndarray:
     k = v / angle
     K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
     return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+
+
+@nb.njit(cache=True)
+def _noisy_rotation_kernel(v, rotation, out, quaternion):  # pragma: no cover - compiled
+    """``out = _rotation_from_vector(v) @ rotation`` (motion-capture orientation noise) and its
+    unit quaternion ``(x, y, z, w)``, ``w >= 0`` (:func:`~stack.dog.model.quaternion_xyzw_from_rotation`),
+    in scalar arithmetic."""
+    angle = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    N = np.eye(3)
+    if angle >= 1e-12:
+        kx, ky, kz = v[0] / angle, v[1] / angle, v[2] / angle
+        s, c1 = math.sin(angle), 1.0 - math.cos(angle)
+        N[0, 0] = 1.0 + c1 * (kx * kx - 1.0)
+        N[0, 1] = -s * kz + c1 * kx * ky
+        N[0, 2] = s * ky + c1 * kx * kz
+        N[1, 0] = s * kz + c1 * kx * ky
+        N[1, 1] = 1.0 + c1 * (ky * ky - 1.0)
+        N[1, 2] = -s * kx + c1 * ky * kz
+        N[2, 0] = -s * ky + c1 * kx * kz
+        N[2, 1] = s * kx + c1 * ky * kz
+        N[2, 2] = 1.0 + c1 * (kz * kz - 1.0)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = N[i, 0] * rotation[0, j] + N[i, 1] * rotation[1, j] + N[i, 2] * rotation[2, j]
+    R = out
+    t = R[0, 0] + R[1, 1] + R[2, 2]
+    if t > 0.0:
+        s = 2.0 * math.sqrt(t + 1.0)
+        quaternion[0] = (R[2, 1] - R[1, 2]) / s
+        quaternion[1] = (R[0, 2] - R[2, 0]) / s
+        quaternion[2] = (R[1, 0] - R[0, 1]) / s
+        quaternion[3] = 0.25 * s
+    else:
+        i = 0
+        if R[1, 1] > R[i, i]:
+            i = 1
+        if R[2, 2] > R[i, i]:
+            i = 2
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-300))
+        quaternion[i] = 0.25 * s
+        quaternion[j] = (R[j, i] + R[i, j]) / s
+        quaternion[k] = (R[k, i] + R[i, k]) / s
+        quaternion[3] = (R[k, j] - R[j, k]) / s
+    n = math.sqrt(quaternion[0] ** 2 + quaternion[1] ** 2 + quaternion[2] ** 2 + quaternion[3] ** 2)
+    sign = -1.0 if quaternion[3] < 0.0 else 1.0
+    for a in range(4):
+        quaternion[a] = sign * quaternion[a] / n
+
+
+@nb.njit(cache=True)
+def _relative_rotation_vector_kernel(rotation, prev_rotation, elapsed, w):  # pragma: no cover - compiled
+    """``w = _rotation_vector(rotation @ prev_rotation.T) / elapsed`` [rad/s]: the measured angular
+    velocity from two poses ``elapsed`` [s] apart, in scalar arithmetic."""
+    R = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = rotation[i, 0] * prev_rotation[j, 0] + rotation[i, 1] * prev_rotation[j, 1] + rotation[i, 2] * prev_rotation[j, 2]
+    c = max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    angle = math.acos(c)
+    wx, wy, wz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    if angle < 1e-6:
+        f = 0.5
+    elif angle > math.pi - 1e-6:  # near pi: the axis from the symmetric part
+        i = 0
+        d = np.array((math.sqrt(max((R[0, 0] + 1.0) / 2.0, 0.0)), math.sqrt(max((R[1, 1] + 1.0) / 2.0, 0.0)),
+                      math.sqrt(max((R[2, 2] + 1.0) / 2.0, 0.0))))
+        if d[1] > d[i]:
+            i = 1
+        if d[2] > d[i]:
+            i = 2
+        den = math.sqrt(max(2.0 * (1.0 + R[i, i]), 1e-300))
+        ax = np.empty(3)
+        for a in range(3):
+            ax[a] = (R[a, i] + (1.0 if a == i else 0.0)) / den
+        n = math.sqrt(ax[0] ** 2 + ax[1] ** 2 + ax[2] ** 2)
+        for a in range(3):
+            w[a] = ax[a] / n * angle / elapsed
+        return
+    else:
+        f = angle / (2.0 * math.sin(angle))
+    w[0], w[1], w[2] = wx * f / elapsed, wy * f / elapsed, wz * f / elapsed
 
 
 # --------------------------------------------------------------------------- backend
@@ -970,27 +1052,14 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
                         self._placement_offsets[i] *= left / max(left + self.command_period_s / release, 1e-12)
         if not self._placement_offsets.any():
             return q_des
-        from stack.dog.kinematics import UnreachableError, foot_positions_in_body, solve_leg_ik
+        from stack.dog.kinematics import _ik_legs_near_kernel, _scalar_constant_array, foot_positions_in_body
 
         q = np.array(q_des, dtype=np.float64)
         # the world offsets (dx, dy, 0) in the body frame: R^T d, one row per leg
         targets = foot_positions_in_body(q, self.params) + self._placement_offsets @ truth.body_rotation[:2, :]
-        for i in range(4):
-            if not self._placement_offsets[i].any():
-                continue
-            leg_q = q[3 * i:3 * i + 3]
-            target = targets[i]
-            try:
-                placed = solve_leg_ik(i, target, self.params)
-            except UnreachableError:
-                self._placement_skipped += 1
-                continue
-            a, b, c = placed.tolist()
-            x, y, z = leg_q.tolist()
-            if max(abs(a - x), abs(b - y), abs(c - z)) > _PLACEMENT_MAX_JOINT_CHANGE_RAD:  # another IK branch
-                self._placement_skipped += 1
-                continue
-            q[3 * i:3 * i + 3] = placed
+        offset = np.array([bool(self._placement_offsets[i].any()) for i in range(4)])
+        self._placement_skipped += int(_ik_legs_near_kernel(_scalar_constant_array(self.params), targets, offset, q,
+                                                           _PLACEMENT_MAX_JOINT_CHANGE_RAD))
         return q
 
     def _measure(self) -> QuadrupedState:
@@ -1015,20 +1084,20 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         quaternion /= math.sqrt(float(quaternion @ quaternion))
         rotation = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
 
-        def common() -> dict[str, Any]:
-            return dict(time_s=self._time_s, joint_torques_nm=self._last_torques.copy(),
-                        foot_contacts=np.array(touching), foot_normal_forces_n=np.array(forces),
-                        fallen=self._fallen, fall_reason=self._fall_reason)
-
+        # shared by the truth and the measured state (read-only arrays, as trusted() leaves them)
+        common = dict(time_s=self._time_s, joint_torques_nm=self._last_torques.copy(),
+                      foot_contacts=np.array(touching), foot_normal_forces_n=np.array(forces),
+                      fallen=self._fallen, fall_reason=self._fall_reason)
         truth = QuadrupedState.trusted(body_position_in_world_m=position.copy(), body_quaternion_xyzw=quaternion.copy(),
                                        body_velocity_in_world_m_s=np.array(lin),
                                        body_angular_velocity_in_world_rad_s=np.array(ang),
-                                       joint_angles_rad=q.copy(), joint_rates_rad_s=dq.copy(), **common())
+                                       joint_angles_rad=q.copy(), joint_rates_rad_s=dq.copy(), **common)
         if cfg.position_noise_std_m > 0.0:
             position = position + rng.normal(0.0, cfg.position_noise_std_m, 3)
         if cfg.orientation_noise_std_rad > 0.0:
-            rotation = _rotation_from_vector(rng.normal(0.0, cfg.orientation_noise_std_rad, 3)) @ rotation
-            quaternion = quaternion_xyzw_from_rotation(rotation)
+            noisy, quaternion = np.empty((3, 3)), np.empty(4)
+            _noisy_rotation_kernel(rng.normal(0.0, cfg.orientation_noise_std_rad, 3), rotation, noisy, quaternion)
+            rotation = noisy
         if cfg.joint_angle_noise_std_rad > 0.0:
             q = q + rng.normal(0.0, cfg.joint_angle_noise_std_rad, NUM_JOINTS)
         if cfg.joint_rate_noise_std_rad_s > 0.0:
@@ -1039,8 +1108,9 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
             elapsed = self._time_s - t_prev
             if elapsed > 1e-12:
                 v = (position - prev_position) / elapsed
-                w = _rotation_vector(rotation @ prev_rotation.T) / elapsed
+                w = np.empty(3)
+                _relative_rotation_vector_kernel(rotation, prev_rotation, elapsed, w)
         self._prev_measured = (self._time_s, position, rotation)
         return QuadrupedState.trusted(body_position_in_world_m=position, body_quaternion_xyzw=quaternion,
                                       body_velocity_in_world_m_s=v, body_angular_velocity_in_world_rad_s=w,
-                                      joint_angles_rad=q, joint_rates_rad_s=dq, truth=truth, **common())
+                                      joint_angles_rad=q, joint_rates_rad_s=dq, truth=truth, **common)
