@@ -91,3 +91,15 @@ def test_diagonals_and_validation():
         SafetyConfig(min_incircle_radius_m=0)
     with pytest.raises(InvalidInputError, match="gait_order"):
         SafetyConfig(gait_order=(0, 1, 2, 2))
+
+
+def test_triangle_margin_of_one_point_is_the_vectorised_answer_bit_for_bit():
+    from stack.walk.stance import triangle_margin
+
+    rng = np.random.default_rng(4)
+    pts, tris = rng.normal(size=(2000, 2)), rng.normal(size=(2000, 3, 2))
+    tris[::50, 1] = tris[::50, 0]  # degenerate edges
+    tris[::70] = 0.0  # a point triangle
+    want = triangle_margin(pts, tris)
+    got = np.array([triangle_margin(p, t) for p, t in zip(pts, tris)])
+    np.testing.assert_array_equal(got, want)

@@ -13,6 +13,8 @@ Plain numpy; no simulator, no planner.
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import Any
 
@@ -128,6 +130,8 @@ def triangle_margin(points: Any, triangles: Any) -> np.ndarray:
     """
     p = np.asarray(points, dtype=np.float64)[..., :2]
     t = np.asarray(triangles, dtype=np.float64)[..., :2]
+    if p.shape == (2,) and t.shape == (3, 2):
+        return np.float64(_triangle_margin_one(p.tolist(), t.tolist()))
     a, b, c = t[..., 0, :], t[..., 1, :], t[..., 2, :]
     orient = np.sign((b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0]))
     orient = np.where(orient == 0.0, 1.0, orient)
@@ -139,6 +143,29 @@ def triangle_margin(points: Any, triangles: Any) -> np.ndarray:
             d = orient * (e[..., 0] * (p[..., 1] - u[..., 1]) - e[..., 1] * (p[..., 0] - u[..., 0])) / length
         d = np.where(length > 0.0, d, -np.inf)
         out = d if out is None else np.minimum(out, d)
+    return out
+
+
+def _triangle_margin_one(p: list[float], t: list[list[float]]) -> float:
+    """:func:`triangle_margin` of one point and one triangle in Python floats (the control loop's
+    case): the same operations in the same order, bit-identical."""
+    (ax, ay), (bx, by), (cx, cy) = t
+    px, py = p
+    cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    orient = 1.0 if cross >= 0.0 or math.isnan(cross) else -1.0  # np.sign, 0 -> 1
+    if math.isnan(cross):
+        return math.nan
+    out = math.inf
+    for ux, uy, vx, vy in ((ax, ay, bx, by), (bx, by, cx, cy), (cx, cy, ax, ay)):
+        ex, ey = vx - ux, vy - uy
+        length = math.sqrt(ex * ex + ey * ey)
+        if length > 0.0:
+            d = orient * (ex * (py - uy) - ey * (px - ux)) / length
+        else:
+            d = -math.inf
+        if d != d:
+            return math.nan
+        out = d if d < out else out
     return out
 
 
