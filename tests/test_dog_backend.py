@@ -550,16 +550,24 @@ def test_compiled_motion_capture_math_equals_the_numpy_helpers():
         _rotation_vector,
     )
 
+    from stack._blas_order import numpy_orders_match
+
+    exact = numpy_orders_match()  # bit for bit where numpy rounds in stack._blas_order's orders
     rng = np.random.default_rng(5)
     for k in range(300):
         R = _rotation_from_vector(rng.normal(size=3))
         v = rng.normal(scale=[0.005, 1.0, 3.0][k % 3], size=3)
         out, quat = np.empty((3, 3)), np.empty(4)
         _noisy_rotation_kernel(v, R, out, quat)
-        np.testing.assert_allclose(out, _rotation_from_vector(v) @ R, atol=1e-14)
-        np.testing.assert_allclose(quat, quaternion_xyzw_from_rotation(out), atol=1e-14)
+        check = np.testing.assert_array_equal if exact else (lambda a, b: np.testing.assert_allclose(a, b, atol=1e-14))
+        check(out, _rotation_from_vector(v) @ R)
+        check(quat, quaternion_xyzw_from_rotation(out))
         step = [1e-8, 0.01, 0.5, math.pi - 1e-7][k % 4] * (v / np.linalg.norm(v))
         prev = _rotation_from_vector(step).T @ R
         w = np.empty(3)
         _relative_rotation_vector_kernel(R, prev, 0.002, w)
-        np.testing.assert_allclose(w, _rotation_vector(R @ prev.T) / 0.002, rtol=1e-9, atol=1e-9)
+        want = _rotation_vector(R @ prev.T) / 0.002
+        if exact:
+            np.testing.assert_array_equal(w, want)
+        else:
+            np.testing.assert_allclose(w, want, rtol=1e-9, atol=1e-9)

@@ -498,7 +498,17 @@ def test_bumper_input_checks():
 def test_compiled_bumper_tick_equals_the_numpy_path():
     """The compiled common case of ``body_correction`` (and of ``solve_legs``) against the numpy
     path, tick by tick over a sequence of targets on rough ground (spheres in and out of the
-    terrain, flight and stance feet, the leaky correction carried over)."""
+    terrain, flight and stance feet, the leaky correction carried over): bit for bit where numpy
+    rounds in the orders of :mod:`stack._blas_order` (the project's machine), else to 1e-12."""
+    from stack._blas_order import numpy_orders_match
+
+    exact = numpy_orders_match()
+
+    def same(a, b, atol=1e-12):
+        if exact:
+            np.testing.assert_array_equal(a, b)
+        else:
+            np.testing.assert_allclose(a, b, atol=atol)
     rng = np.random.default_rng(11)
     xs = np.arange(-0.3, 0.3 + 1e-9, 0.005)
     X_, Y_ = np.meshgrid(xs, xs)
@@ -522,22 +532,47 @@ def test_compiled_bumper_tick_equals_the_numpy_path():
         blend = flight_blend_weight(fraction, ref.config.flight_blend_start)
         b = ref._body_correction_numpy(target, np.asarray(feet, dtype=np.float64), stance, blend, 0.01)
         hits += int(b.contact.in_collision.any())
-        np.testing.assert_allclose(a.feet_in_body, b.feet_in_body, atol=1e-12)
-        np.testing.assert_allclose(a.body_target.as_array(), b.body_target.as_array(), atol=1e-12)
-        np.testing.assert_allclose(a.contact.centers_in_world, b.contact.centers_in_world, atol=1e-12)
-        np.testing.assert_allclose(a.contact.penetration_m, b.contact.penetration_m, atol=1e-12)
-        np.testing.assert_allclose(a.contact.normal_in_world, b.contact.normal_in_world, atol=1e-12)
-        np.testing.assert_allclose(a.force_in_world_n, b.force_in_world_n, atol=1e-9)
-        np.testing.assert_allclose(a.torque_in_world_nm, b.torque_in_world_nm, atol=1e-9)
-        np.testing.assert_allclose(a.reach_forces_in_world_n, b.reach_forces_in_world_n, atol=1e-9)
+        same(a.feet_in_body, b.feet_in_body)
+        same(a.body_target.as_array(), b.body_target.as_array())
+        same(a.contact.centers_in_world, b.contact.centers_in_world)
+        same(a.contact.penetration_m, b.contact.penetration_m)
+        same(a.contact.normal_in_world, b.contact.normal_in_world)
+        same(a.force_in_world_n, b.force_in_world_n)
+        same(a.torque_in_world_nm, b.torque_in_world_nm)
+        same(a.reach_forces_in_world_n, b.reach_forces_in_world_n)
         assert a.reachable.tolist() == b.reachable.tolist()
-        assert a.correction_z_m == pytest.approx(b.correction_z_m, abs=1e-12)
-        np.testing.assert_allclose(a.correction_rotation_in_world_rad, b.correction_rotation_in_world_rad, atol=1e-12)
+        same(a.correction_z_m, b.correction_z_m)
+        same(a.correction_rotation_in_world_rad, b.correction_rotation_in_world_rad)
         ref._z_m, ref._rotvec = fast._z_m, fast._rotvec.copy()  # same state into the next tick
         x = a.feet_in_body + rng.normal(scale=0.005, size=(4, 3))
         q_fast, reach_fast, ok_fast = fast.solve_legs(x)
         q_ref, reach_ref, ok_ref = VirtualBumpers._solve_legs_numpy(fast, x)
-        np.testing.assert_allclose(q_fast, q_ref, atol=1e-12)
-        np.testing.assert_allclose(reach_fast, reach_ref, atol=1e-12)
+        same(q_fast, q_ref)
+        same(reach_fast, reach_ref)
         assert ok_fast.tolist() == ok_ref.tolist()
     assert hits > 50 and 100 < sum(r is not None for r in compiled) < 400  # both paths taken
+
+
+def test_compiled_body_controller_ii_update_equals_the_numpy_update():
+    """``BodyControllerII.update`` (compiled) against the numpy update of the base class: the
+    integrators tick by tick, bit for bit where numpy rounds in :mod:`stack._blas_order`'s orders."""
+    from stack._blas_order import numpy_orders_match
+
+    exact = numpy_orders_match()
+    rng = np.random.default_rng(8)
+    fast, ref = BodyControllerII(), BodyControllerII()
+    for k in range(300):
+        desired = standing_pose(*rng.normal(scale=0.02, size=3), *rng.normal(scale=0.1, size=3))
+        measured = standing_pose(*rng.normal(scale=0.02, size=3), *rng.normal(scale=0.1, size=3))
+        if k % 7 == 0:
+            measured = desired  # the slerp's near-identity branch
+        q = Q_STAND + rng.normal(scale=0.05, size=12)
+        stance = rng.random(4) < 0.8
+        args = dict(desired_body=desired, measured_body=measured, measured_joint_angles_rad=q, stance_mask=stance, dt_s=0.01)
+        fast.update(**args)
+        ref._update_numpy(**args)
+        if exact:
+            np.testing.assert_array_equal(fast.offsets_in_body, ref.offsets_in_body)
+        else:
+            np.testing.assert_allclose(fast.offsets_in_body, ref.offsets_in_body, atol=1e-12)
+    assert np.abs(fast.offsets_in_body).max() > 1e-3

@@ -54,6 +54,7 @@ from typing import Any, Mapping
 import numba as nb
 import numpy as np
 
+from stack._blas_order import dot3, dot4
 from stack._pybullet import pybullet as p
 from stack.dog.backend import (
     COMMAND_PERIOD_S,
@@ -478,26 +479,22 @@ def _rotation_from_vector(v: np.ndarray) -> np.ndarray:
 def _noisy_rotation_kernel(v, rotation, out, quaternion):  # pragma: no cover - compiled
     """``out = _rotation_from_vector(v) @ rotation`` (motion-capture orientation noise) and its
     unit quaternion ``(x, y, z, w)``, ``w >= 0`` (:func:`~stack.dog.model.quaternion_xyzw_from_rotation`),
-    in scalar arithmetic."""
-    angle = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    in scalar arithmetic rounded in numpy's order (:mod:`stack._blas_order`)."""
+    angle = math.sqrt(dot3(v[0], v[1], v[2], v[0], v[1], v[2]))
     N = np.eye(3)
     if angle >= 1e-12:
         kx, ky, kz = v[0] / angle, v[1] / angle, v[2] / angle
+        K = np.array(((0.0, -kz, ky), (kz, 0.0, -kx), (-ky, kx, 0.0)))
         s, c1 = math.sin(angle), 1.0 - math.cos(angle)
-        N[0, 0] = 1.0 + c1 * (kx * kx - 1.0)
-        N[0, 1] = -s * kz + c1 * kx * ky
-        N[0, 2] = s * ky + c1 * kx * kz
-        N[1, 0] = s * kz + c1 * kx * ky
-        N[1, 1] = 1.0 + c1 * (ky * ky - 1.0)
-        N[1, 2] = -s * kx + c1 * ky * kz
-        N[2, 0] = -s * ky + c1 * kx * kz
-        N[2, 1] = s * kx + c1 * ky * kz
-        N[2, 2] = 1.0 + c1 * (kz * kz - 1.0)
+        for i in range(3):
+            for j in range(3):
+                kk = dot3(K[i, 0], K[i, 1], K[i, 2], K[0, j], K[1, j], K[2, j])
+                N[i, j] = ((1.0 if i == j else 0.0) + s * K[i, j]) + c1 * kk
     for i in range(3):
         for j in range(3):
-            out[i, j] = N[i, 0] * rotation[0, j] + N[i, 1] * rotation[1, j] + N[i, 2] * rotation[2, j]
+            out[i, j] = dot3(N[i, 0], N[i, 1], N[i, 2], rotation[0, j], rotation[1, j], rotation[2, j])
     R = out
-    t = R[0, 0] + R[1, 1] + R[2, 2]
+    t = (R[0, 0] + R[1, 1]) + R[2, 2]
     if t > 0.0:
         s = 2.0 * math.sqrt(t + 1.0)
         quaternion[0] = (R[2, 1] - R[1, 2]) / s
@@ -516,29 +513,32 @@ def _noisy_rotation_kernel(v, rotation, out, quaternion):  # pragma: no cover - 
         quaternion[j] = (R[j, i] + R[i, j]) / s
         quaternion[k] = (R[k, i] + R[i, k]) / s
         quaternion[3] = (R[k, j] - R[j, k]) / s
-    n = math.sqrt(quaternion[0] ** 2 + quaternion[1] ** 2 + quaternion[2] ** 2 + quaternion[3] ** 2)
-    sign = -1.0 if quaternion[3] < 0.0 else 1.0
-    for a in range(4):
-        quaternion[a] = sign * quaternion[a] / n
+    x, y, z, w = quaternion[0], quaternion[1], quaternion[2], quaternion[3]
+    n = math.sqrt(dot4(x, y, z, w, x, y, z, w))
+    x, y, z, w = x / n, y / n, z / n, w / n
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    quaternion[0], quaternion[1], quaternion[2], quaternion[3] = x, y, z, w
 
 
 @nb.njit(cache=True)
 def _relative_rotation_vector_kernel(rotation, prev_rotation, elapsed, w):  # pragma: no cover - compiled
     """``w = _rotation_vector(rotation @ prev_rotation.T) / elapsed`` [rad/s]: the measured angular
-    velocity from two poses ``elapsed`` [s] apart, in scalar arithmetic."""
+    velocity from two poses ``elapsed`` [s] apart, in scalar arithmetic rounded in numpy's order."""
     R = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
-            R[i, j] = rotation[i, 0] * prev_rotation[j, 0] + rotation[i, 1] * prev_rotation[j, 1] + rotation[i, 2] * prev_rotation[j, 2]
-    c = max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+            R[i, j] = dot3(rotation[i, 0], rotation[i, 1], rotation[i, 2], prev_rotation[j, 0], prev_rotation[j, 1], prev_rotation[j, 2])
+    c = max(-1.0, min(1.0, 0.5 * (((R[0, 0] + R[1, 1]) + R[2, 2]) - 1.0)))
     angle = math.acos(c)
     wx, wy, wz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
     if angle < 1e-6:
-        f = 0.5
+        w[0], w[1], w[2] = 0.5 * wx / elapsed, 0.5 * wy / elapsed, 0.5 * wz / elapsed
     elif angle > math.pi - 1e-6:  # near pi: the axis from the symmetric part
+        d = np.empty(3)
+        for a in range(3):
+            d[a] = math.sqrt(max((R[a, a] + 1.0) / 2.0, 0.0))
         i = 0
-        d = np.array((math.sqrt(max((R[0, 0] + 1.0) / 2.0, 0.0)), math.sqrt(max((R[1, 1] + 1.0) / 2.0, 0.0)),
-                      math.sqrt(max((R[2, 2] + 1.0) / 2.0, 0.0))))
         if d[1] > d[i]:
             i = 1
         if d[2] > d[i]:
@@ -547,13 +547,12 @@ def _relative_rotation_vector_kernel(rotation, prev_rotation, elapsed, w):  # pr
         ax = np.empty(3)
         for a in range(3):
             ax[a] = (R[a, i] + (1.0 if a == i else 0.0)) / den
-        n = math.sqrt(ax[0] ** 2 + ax[1] ** 2 + ax[2] ** 2)
+        n = math.sqrt(dot3(ax[0], ax[1], ax[2], ax[0], ax[1], ax[2]))
         for a in range(3):
             w[a] = ax[a] / n * angle / elapsed
-        return
     else:
         f = angle / (2.0 * math.sin(angle))
-    w[0], w[1], w[2] = wx * f / elapsed, wy * f / elapsed, wz * f / elapsed
+        w[0], w[1], w[2] = wx * f / elapsed, wy * f / elapsed, wz * f / elapsed
 
 
 # --------------------------------------------------------------------------- backend

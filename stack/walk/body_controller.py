@@ -31,9 +31,11 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numba as nb
 import numpy as np
 
-from stack.dog.kinematics import foot_positions_in_body
+from stack._blas_order import dot3, dot4
+from stack.dog.kinematics import _fk_constant_array, _fk_feet_kernel, foot_positions_in_body
 from stack.dog.model import COMMAND_RATE_HZ, NUM_JOINTS, PARAMETERS, BodyPose, DogParameters, as_joint_angles, slerp_quaternion_xyzw
 from stack.errors import InvalidInputError
 
@@ -250,11 +252,90 @@ class BodyControllerII(BodyController):
         super().__init__(BodyControllerConfig(kind="II", gain=gain, flight_decay_time_s=flight_decay_time_s,
                                               max_offset_m=max_offset_m), params)
 
+    def update(self, *, desired_body: BodyPose, measured_body: BodyPose, measured_joint_angles_rad: Any,
+               stance_mask: Any, dt_s: float = NOMINAL_TICK_S) -> None:
+        """:meth:`BodyController.update` (same arguments) in one compiled call
+        (:func:`_update_ii_kernel`, the same algorithm in scalar arithmetic; tests: the numpy
+        path to 1e-12)."""
+        desired = check_pose(desired_body, "desired_body")
+        measured = check_pose(measured_body, "measured_body")
+        q = as_joint_angles(measured_joint_angles_rad, "measured_joint_angles_rad")
+        if q.shape != (NUM_JOINTS,):
+            raise InvalidInputError("measured_joint_angles_rad", f"must have shape ({NUM_JOINTS},)", q.shape)
+        stance = check_stance_mask(stance_mask)
+        dt = check_dt(dt_s)
+        _update_ii_kernel(_fk_constant_array(self.params), np.ascontiguousarray(q, dtype=np.float64),
+                          measured.position_in_world, measured.rotation, measured.quaternion_xyzw,
+                          desired.position_in_world, desired.quaternion_xyzw, tick_gain(self.config.gain, dt), stance,
+                          math.exp(-dt / self.config.flight_decay_time_s), float(self.config.max_offset_m), self._offsets)
+
+    def _update_numpy(self, **kwargs: Any) -> None:
+        """:meth:`BodyController.update` in numpy (the reference of the compiled update)."""
+        BodyController.update(self, **kwargs)
+
     def _increments(self, desired, measured, x_f, X_f, k):
         # POSE_d' = k POSE_d + (1 - k) POSE (lerp, slerp), as interpolate_poses, without building a BodyPose
         p = measured.position_in_world + k * (desired.position_in_world - measured.position_in_world)
         R = _rotation_from_unit_quaternion(slerp_quaternion_xyzw(measured.quaternion_xyzw, desired.quaternion_xyzw, k))
         return (X_f - p) @ R - x_f
+
+
+@nb.njit(cache=True)
+def _update_ii_kernel(C, q, mp, mR, mq, dp, dq, k, stance, decay, max_offset, offsets):  # pragma: no cover - compiled
+    """Appendix C's update in scalar arithmetic, rounded in numpy's order (:mod:`stack._blas_order`):
+    ``x_f = FK(q)``, ``X_f = POSE(x_f)``, ``POSE_d' = k POSE_d + (1 - k) POSE`` (lerp, and
+    :func:`slerp_quaternion_xyzw`), ``I_f += POSE_d'^-1(X_f) - x_f`` for stance feet, flight feet's
+    ``I_f *= decay``, each clipped to ``max_offset`` [m]. ``offsets (4, 3)`` is updated in place."""
+    x = np.empty((4, 3))
+    _fk_feet_kernel(C, q, x)
+    # slerp(measured, desired, k) along the shorter arc, normalised
+    na = math.sqrt(dot4(mq[0], mq[1], mq[2], mq[3], mq[0], mq[1], mq[2], mq[3]))
+    nb_ = math.sqrt(dot4(dq[0], dq[1], dq[2], dq[3], dq[0], dq[1], dq[2], dq[3]))
+    a = np.empty(4)
+    b = np.empty(4)
+    for i in range(4):
+        a[i] = mq[i] / na
+        b[i] = dq[i] / nb_
+    dot = dot4(a[0], a[1], a[2], a[3], b[0], b[1], b[2], b[3])
+    if dot < 0.0:
+        for i in range(4):
+            b[i] = -b[i]
+        dot = -dot
+    s = np.empty(4)
+    if dot > 1.0 - 1e-12:
+        for i in range(4):
+            s[i] = a[i] + k * (b[i] - a[i])
+    else:
+        theta = math.acos(min(1.0, dot))
+        st = math.sin(theta)
+        wa, wb = math.sin((1.0 - k) * theta) / st, math.sin(k * theta) / st
+        for i in range(4):
+            s[i] = wa * a[i] + wb * b[i]
+    n = math.sqrt(dot4(s[0], s[1], s[2], s[3], s[0], s[1], s[2], s[3]))
+    qx, qy, qz, qw = s[0] / n, s[1] / n, s[2] / n, s[3] / n
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qz * qw), 2 * (qx * qz + qy * qw)
+    R[1, 0], R[1, 1], R[1, 2] = 2 * (qx * qy + qz * qw), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qx * qw)
+    R[2, 0], R[2, 1], R[2, 2] = 2 * (qx * qz - qy * qw), 2 * (qy * qz + qx * qw), 1 - 2 * (qx * qx + qy * qy)
+    p = np.empty(3)
+    for j in range(3):
+        p[j] = mp[j] + k * (dp[j] - mp[j])
+    X = np.empty(3)
+    for i in range(4):
+        if stance[i]:
+            for j in range(3):
+                X[j] = (dot3(x[i, 0], x[i, 1], x[i, 2], mR[j, 0], mR[j, 1], mR[j, 2]) + mp[j]) - p[j]
+            for j in range(3):
+                offsets[i, j] += dot3(X[0], X[1], X[2], R[0, j], R[1, j], R[2, j]) - x[i, j]
+        else:
+            for j in range(3):
+                offsets[i, j] *= decay
+    for i in range(4):
+        n = math.sqrt((offsets[i, 0] * offsets[i, 0] + offsets[i, 1] * offsets[i, 1]) + offsets[i, 2] * offsets[i, 2])
+        if n > max_offset:
+            f = max_offset / n
+            for j in range(3):
+                offsets[i, j] *= f
 
 
 def make_body_controller(kind: str | BodyControllerConfig = "II", *, gain: float | None = None,

@@ -45,6 +45,7 @@ from typing import Any, Sequence
 import numba as nb
 import numpy as np
 
+from stack._blas_order import dot3, einsum3, gemv3
 from stack.dog.kinematics import (
     UnreachableError,
     _ik_leg_kernel,
@@ -739,50 +740,45 @@ def _clip_norm(v: np.ndarray, limit: float) -> None:
 # --------------------------------------------------------------------------- compiled tick
 # The common case of a control tick in scalar arithmetic, compiled (numba): every foot target
 # comfortably inside its leg's reach and solved by the closed-form IK, no sphere centre exactly
-# on the surface. The same algorithm as the numpy path (``VirtualBumpers._body_correction_numpy``,
-# the reference: the tests hold the two to 1e-12); any other case falls back to it.
+# on the surface. The same operations as the numpy path (``VirtualBumpers._body_correction_numpy``,
+# the reference), rounded in numpy's order (:mod:`stack._blas_order`): bit-identical here (tests);
+# any other case falls back to the numpy path.
 FAST_OK = 0  # the compiled tick's answer is complete
 FAST_FALLBACK = 1  # a foot near or beyond its reach, a joint limit, or a degenerate normal: use numpy
 
 
-@nb.njit(cache=True, inline="always")
-def _rotvec_to_matrix(vx, vy, vz, w, R):  # pragma: no cover - compiled
-    """``R (3, 3)`` = :func:`rotation_from_vector` of ``w * (vx, vy, vz)`` (Rodrigues)."""
-    vx, vy, vz = w * vx, w * vy, w * vz
-    angle = math.sqrt(vx * vx + vy * vy + vz * vz)
+@nb.njit(cache=True)
+def _rotvec_to_matrix(vx, vy, vz, R):  # pragma: no cover - compiled
+    """``R (3, 3)`` = :func:`rotation_from_vector` of ``(vx, vy, vz)`` (Rodrigues, numpy's rounding)."""
+    angle = math.sqrt(dot3(vx, vy, vz, vx, vy, vz))
     if angle < 1e-12:
         for i in range(3):
             for j in range(3):
                 R[i, j] = 1.0 if i == j else 0.0
         return
     kx, ky, kz = vx / angle, vy / angle, vz / angle
+    K = np.array(((0.0, -kz, ky), (kz, 0.0, -kx), (-ky, kx, 0.0)))
     s, c1 = math.sin(angle), 1.0 - math.cos(angle)
-    # K = [[0, -kz, ky], [kz, 0, -kx], [-ky, kx, 0]], K @ K = k k^T - I
-    R[0, 0] = 1.0 + c1 * (kx * kx - 1.0)
-    R[0, 1] = -s * kz + c1 * kx * ky
-    R[0, 2] = s * ky + c1 * kx * kz
-    R[1, 0] = s * kz + c1 * kx * ky
-    R[1, 1] = 1.0 + c1 * (ky * ky - 1.0)
-    R[1, 2] = -s * kx + c1 * ky * kz
-    R[2, 0] = -s * ky + c1 * kx * kz
-    R[2, 1] = s * kx + c1 * ky * kz
-    R[2, 2] = 1.0 + c1 * (kz * kz - 1.0)
+    for i in range(3):
+        for j in range(3):
+            kk = dot3(K[i, 0], K[i, 1], K[i, 2], K[0, j], K[1, j], K[2, j])
+            R[i, j] = ((1.0 if i == j else 0.0) + s * K[i, j]) + c1 * kk
 
 
 @nb.njit(cache=True)
 def _pose_kernel(p_t, R_t, z_m, rotvec, weight, p, R):  # pragma: no cover - compiled
     """``VirtualBumpers._pose``: ``p = p_t + (0, 0, weight z)``, ``R = rot(weight rotvec) R_t``."""
     Rw = np.empty((3, 3))
-    _rotvec_to_matrix(rotvec[0], rotvec[1], rotvec[2], weight, Rw)
+    _rotvec_to_matrix(weight * rotvec[0], weight * rotvec[1], weight * rotvec[2], Rw)
     p[0], p[1], p[2] = p_t[0], p_t[1], p_t[2] + weight * z_m
     for i in range(3):
         for j in range(3):
-            R[i, j] = Rw[i, 0] * R_t[0, j] + Rw[i, 1] * R_t[1, j] + Rw[i, 2] * R_t[2, j]
+            R[i, j] = dot3(Rw[i, 0], Rw[i, 1], Rw[i, 2], R_t[0, j], R_t[1, j], R_t[2, j])
 
 
 @nb.njit(cache=True)
 def _feet_in_body_kernel(p_t, R_t, z_m, rotvec, p, R, X, stance, blend, out):  # pragma: no cover - compiled
-    """``VirtualBumpers._feet_in_body``: stance feet ``R^T (X - p)``, the others at the blended pose."""
+    """``VirtualBumpers._feet_in_body``: stance feet ``(X - p) @ R``, the others at the blended pose."""
     pb = np.empty(3)
     Rb = np.empty((3, 3))
     blended = False
@@ -796,7 +792,7 @@ def _feet_in_body_kernel(p_t, R_t, z_m, rotvec, p, R, X, stance, blend, out):  #
             P, M = pb, Rb
         dx, dy, dz = X[i, 0] - P[0], X[i, 1] - P[1], X[i, 2] - P[2]
         for j in range(3):
-            out[i, j] = dx * M[0, j] + dy * M[1, j] + dz * M[2, j]
+            out[i, j] = dot3(dx, dy, dz, M[0, j], M[1, j], M[2, j])
 
 
 @nb.njit(cache=True)
@@ -806,14 +802,14 @@ def _comfortable_ik_kernel(feet, anchor, hip, stretch_sq, margin, C, q):  # prag
     ``q (12,)``; False (q unusable) otherwise."""
     for i in range(4):
         rx, ry, rz = feet[i, 0] - anchor[i, 0], feet[i, 1] - anchor[i, 1], feet[i, 2] - anchor[i, 2]
-        length = math.sqrt(rx * rx + ry * ry + rz * rz)
+        length = math.sqrt(einsum3(rx, ry, rz, rx, ry, rz))
         if length > 1e-12:
             ux, uy, uz = rx / length, ry / length, rz / length
         else:
             ux, uy, uz = 0.0, 0.0, 0.0
         vx, vy, vz = anchor[i, 0] - hip[i, 0], anchor[i, 1] - hip[i, 1], anchor[i, 2] - hip[i, 2]
-        vu = vx * ux + vy * uy + vz * uz
-        c = vx * vx + vy * vy + vz * vz - stretch_sq[i]
+        vu = einsum3(vx, vy, vz, ux, uy, uz)
+        c = einsum3(vx, vy, vz, vx, vy, vz) - stretch_sq[i]
         edge = -vu + math.sqrt(max(vu * vu - c, 0.0))
         if not edge >= length + margin:
             return False
@@ -833,29 +829,36 @@ def _sphere_centers_kernel(q, hip, pitch, knee, foot, link_index, offsets, p, R,
     rot = np.zeros((17, 3, 3))
     for k in range(3):
         rot[0, k, k] = 1.0
+    rx = np.empty((3, 3))
+    ry1 = np.empty((3, 3))
+    ry2 = np.empty((3, 3))
+    ru = np.empty((3, 3))
+    rl = np.empty((3, 3))
     for i in range(4):
         c0, s0 = math.cos(q[3 * i]), math.sin(q[3 * i])
         c1, s1 = math.cos(q[3 * i + 1]), math.sin(q[3 * i + 1])
         c2, s2 = math.cos(q[3 * i + 2]), math.sin(q[3 * i + 2])
-        rx = np.array(((1.0, 0.0, 0.0), (0.0, c0, -s0), (0.0, s0, c0)))
-        ry1 = np.array(((c1, 0.0, s1), (0.0, 1.0, 0.0), (-s1, 0.0, c1)))
-        ry2 = np.array(((c2, 0.0, s2), (0.0, 1.0, 0.0), (-s2, 0.0, c2)))
-        ru = np.zeros((3, 3))
-        rl = np.zeros((3, 3))
+        rx[0, 0], rx[0, 1], rx[0, 2] = 1.0, 0.0, 0.0
+        rx[1, 0], rx[1, 1], rx[1, 2] = 0.0, c0, -s0
+        rx[2, 0], rx[2, 1], rx[2, 2] = 0.0, s0, c0
+        for m, c, s in ((ry1, c1, s1), (ry2, c2, s2)):
+            m[0, 0], m[0, 1], m[0, 2] = c, 0.0, s
+            m[1, 0], m[1, 1], m[1, 2] = 0.0, 1.0, 0.0
+            m[2, 0], m[2, 1], m[2, 2] = -s, 0.0, c
         for a in range(3):
             for b in range(3):
-                ru[a, b] = rx[a, 0] * ry1[0, b] + rx[a, 1] * ry1[1, b] + rx[a, 2] * ry1[2, b]
+                ru[a, b] = dot3(rx[a, 0], rx[a, 1], rx[a, 2], ry1[0, b], ry1[1, b], ry1[2, b])
         for a in range(3):
             for b in range(3):
-                rl[a, b] = ru[a, 0] * ry2[0, b] + ru[a, 1] * ry2[1, b] + ru[a, 2] * ry2[2, b]
+                rl[a, b] = dot3(ru[a, 0], ru[a, 1], ru[a, 2], ry2[0, b], ry2[1, b], ry2[2, b])
         h, u, lo, f = 1 + 4 * i, 2 + 4 * i, 3 + 4 * i, 4 + 4 * i
         for a in range(3):
             pos[h, a] = hip[i, a]
-            pos[u, a] = hip[i, a] + rx[a, 0] * pitch[i, 0] + rx[a, 1] * pitch[i, 1] + rx[a, 2] * pitch[i, 2]
+            pos[u, a] = hip[i, a] + gemv3(rx[a, 0], rx[a, 1], rx[a, 2], pitch[i, 0], pitch[i, 1], pitch[i, 2])
         for a in range(3):
-            pos[lo, a] = pos[u, a] + ru[a, 0] * knee[i, 0] + ru[a, 1] * knee[i, 1] + ru[a, 2] * knee[i, 2]
+            pos[lo, a] = pos[u, a] + gemv3(ru[a, 0], ru[a, 1], ru[a, 2], knee[i, 0], knee[i, 1], knee[i, 2])
         for a in range(3):
-            pos[f, a] = pos[lo, a] + rl[a, 0] * foot[i, 0] + rl[a, 1] * foot[i, 1] + rl[a, 2] * foot[i, 2]
+            pos[f, a] = pos[lo, a] + gemv3(rl[a, 0], rl[a, 1], rl[a, 2], foot[i, 0], foot[i, 1], foot[i, 2])
         for a in range(3):
             for b in range(3):
                 rot[h, a, b] = rx[a, b]
@@ -864,12 +867,12 @@ def _sphere_centers_kernel(q, hip, pitch, knee, foot, link_index, offsets, p, R,
                 rot[f, a, b] = rl[a, b]
     for s in range(link_index.shape[0]):
         L = link_index[s]
-        o = offsets[s]
-        b = np.empty(3)
+        o0, o1, o2 = offsets[s, 0], offsets[s, 1], offsets[s, 2]
+        b0 = pos[L, 0] + gemv3(rot[L, 0, 0], rot[L, 0, 1], rot[L, 0, 2], o0, o1, o2)
+        b1 = pos[L, 1] + gemv3(rot[L, 1, 0], rot[L, 1, 1], rot[L, 1, 2], o0, o1, o2)
+        b2 = pos[L, 2] + gemv3(rot[L, 2, 0], rot[L, 2, 1], rot[L, 2, 2], o0, o1, o2)
         for a in range(3):
-            b[a] = pos[L, a] + rot[L, a, 0] * o[0] + rot[L, a, 1] * o[1] + rot[L, a, 2] * o[2]
-        for a in range(3):
-            centers[s, a] = b[0] * R[a, 0] + b[1] * R[a, 1] + b[2] * R[a, 2] + p[a]
+            centers[s, a] = dot3(b0, b1, b2, R[a, 0], R[a, 1], R[a, 2]) + p[a]
 
 
 @nb.njit(cache=True)
@@ -894,42 +897,45 @@ def _correction_kernel(p_t, R_t, X, stance, blend, z_m, rotvec,
     _sphere_centers_kernel(q, hip, pitch, knee, foot, link_index, offsets, p, R, centers)
     points, inside = _closest_points_kernel(H, res, ox, oy, centers, radii, 0.0)
     stiffness = gains[0]
-    fx, fy, fz, tx, ty, tz = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     for s in range(centers.shape[0]):
-        cx, cy, cz = centers[s, 0], centers[s, 1], centers[s, 2]
-        ox_, oy_, oz_ = cx - points[s, 0], cy - points[s, 1], cz - points[s, 2]
-        gap = math.sqrt(ox_ * ox_ + oy_ * oy_ + oz_ * oz_)
+        dx, dy, dz = centers[s, 0] - points[s, 0], centers[s, 1] - points[s, 1], centers[s, 2] - points[s, 2]
+        gap = math.sqrt(einsum3(dx, dy, dz, dx, dy, dz))
         d, nx_, ny_, nz_ = 0.0, 0.0, 0.0, 0.0
         if math.isfinite(gap):
             if not gap > 1e-12:
                 return FAST_FALLBACK  # centre on the surface: the numpy path takes the surface normal
             distance = (-gap if inside[s] else gap) - radii[s]
-            if -distance > 0.0:
-                d = -distance
-                sign = -1.0 if inside[s] else 1.0
-                nx_, ny_, nz_ = sign * ox_ / gap, sign * oy_ / gap, sign * oz_ / gap
+            pen = max(0.0, -distance)
+            if pen > 0.0:
+                d = pen
+                if inside[s]:
+                    dx, dy, dz = -dx, -dy, -dz
+                nx_, ny_, nz_ = dx / gap, dy / gap, dz / gap
         depth[s] = d
         normal[s, 0], normal[s, 1], normal[s, 2] = nx_, ny_, nz_
         k = stiffness * d
-        gx, gy, gz = k * nx_, k * ny_, k * nz_
-        forces[s, 0], forces[s, 1], forces[s, 2] = gx, gy, gz
-        fx, fy, fz = fx + gx, fy + gy, fz + gz
-        rx, ry, rz = cx - p[0], cy - p[1], cz - p[2]
-        tx += ry * gz - rz * gy
-        ty += rz * gx - rx * gz
-        tz += rx * gy - ry * gx
-    force[0], force[1], force[2] = fx, fy, fz
-    torque[0], torque[1], torque[2] = tx, ty, tz
+        forces[s, 0], forces[s, 1], forces[s, 2] = k * nx_, k * ny_, k * nz_
+    # sums over the spheres in row order (numpy's sum(axis=0)), torque about the origin
+    for s in range(centers.shape[0]):
+        ax, ay, az = centers[s, 0] - p[0], centers[s, 1] - p[1], centers[s, 2] - p[2]
+        gx, gy, gz = forces[s, 0], forces[s, 1], forces[s, 2]
+        tx, ty, tz = ay * gz - az * gy, az * gx - ax * gz, ax * gy - ay * gx
+        if s == 0:
+            force[0], force[1], force[2] = gx, gy, gz
+            torque[0], torque[1], torque[2] = tx, ty, tz
+        else:
+            force[0], force[1], force[2] = force[0] + gx, force[1] + gy, force[2] + gz
+            torque[0], torque[1], torque[2] = torque[0] + tx, torque[1] + ty, torque[2] + tz
     pos_gain, rot_gain, step_z, step_rot, max_z, max_rot, decay = gains[1], gains[2], gains[3], gains[4], gains[5], gains[6], gains[7]
-    dz = min(step_z, max(-step_z, pos_gain * fz))
-    ax, ay, az = rot_gain * tx, rot_gain * ty, rot_gain * tz
-    n = math.sqrt(ax * ax + ay * ay + az * az)
+    dz = min(step_z, max(-step_z, pos_gain * force[2]))
+    ax, ay, az = rot_gain * torque[0], rot_gain * torque[1], rot_gain * torque[2]
+    n = math.sqrt(dot3(ax, ay, az, ax, ay, az))
     if n > step_rot:
         f = step_rot / n
         ax, ay, az = ax * f, ay * f, az * f
     z_new = min(max_z, max(-max_z, decay * z_m + dz))
     wx, wy, wz = decay * rotvec[0] + ax, decay * rotvec[1] + ay, decay * rotvec[2] + az
-    n = math.sqrt(wx * wx + wy * wy + wz * wz)
+    n = math.sqrt(dot3(wx, wy, wz, wx, wy, wz))
     if n > max_rot:
         f = max_rot / n
         wx, wy, wz = wx * f, wy * f, wz * f
