@@ -576,3 +576,29 @@ def test_compiled_body_controller_ii_update_equals_the_numpy_update():
         else:
             np.testing.assert_allclose(fast.offsets_in_body, ref.offsets_in_body, atol=1e-12)
     assert np.abs(fast.offsets_in_body).max() > 1e-3
+
+
+def test_compiled_flight_foot_update_equals_the_numpy_update():
+    """``FlightFootController.update`` (compiled) against its numpy reference, with and without a
+    commanded target, the z rule acting and the clip: bit for bit where numpy rounds in
+    :mod:`stack._blas_order`'s orders, else to 1e-12."""
+    from stack._blas_order import numpy_orders_match
+
+    exact = numpy_orders_match()
+    rng = np.random.default_rng(9)
+    fast, ref = FlightFootController(max_offset_m=0.01), FlightFootController(max_offset_m=0.01)
+    suppressed = 0
+    for k in range(400):
+        desired = standing_pose(*rng.normal(scale=0.01, size=3), *rng.normal(scale=0.05, size=3))
+        measured = standing_pose(*rng.normal(scale=0.01, size=3), *rng.normal(scale=0.05, size=3))
+        X_d = desired.to_world(FEET_STAND_IN_BODY[0]) + rng.normal(scale=0.01, size=3)
+        cmd = None if k % 3 == 0 else desired.to_body(X_d) + rng.normal(scale=0.005, size=3)
+        args = dict(desired_body=desired, measured_body=measured, desired_foot_in_world=X_d, dt_s=0.01, commanded_foot_in_body=cmd)
+        fast.update(**args)
+        ref._update_numpy(**args)
+        check = np.testing.assert_array_equal if exact else (lambda a, b: np.testing.assert_allclose(a, b, atol=1e-12))
+        check(fast.offset_in_body, ref.offset_in_body)
+        check(fast.last_error_in_world_m, ref.last_error_in_world_m)
+        assert fast.last_z_suppressed == ref.last_z_suppressed
+        suppressed += fast.last_z_suppressed
+    assert 20 < suppressed < 380

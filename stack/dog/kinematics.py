@@ -663,12 +663,14 @@ class DogKinematics:
             raise InvalidInputError("urdf_path", "joints missing from the URDF", missing)
         joints = [m.joints[m.getJointId(n)] for n in JOINT_NAMES]
         self.q_index = np.array([j.idx_q for j in joints])  # JOINT_NAMES order -> Pinocchio q
+        self._nq = int(m.nq)
         self.v_index = np.array([j.idx_v for j in joints])
         self.foot_frame_ids = [int(m.getFrameId(n, pin.FrameType.BODY)) for n in FOOT_FRAME_NAMES]
         self.link_frame_ids = {n: m.getFrameId(n, pin.FrameType.BODY) for n in LINK_NAMES}
         bad = [n for n, i in self.link_frame_ids.items() if i >= m.nframes]
         if bad:
             raise InvalidInputError("urdf_path", "links missing from the URDF", bad)
+        self._foot_frame_ints = tuple(int(f) for f in self.foot_frame_ids)
         self._leg_v_cols = [self.v_index[3 * i:3 * i + 3] for i in range(4)]
         self._v_cols = np.concatenate([np.arange(6), self.v_index])  # free flyer, then JOINT_NAMES order
         armature = np.zeros(m.nv)
@@ -684,8 +686,9 @@ class DogKinematics:
         qj = as_joint_angles(joint_angles)
         if qj.shape != (NUM_JOINTS,):
             raise InvalidInputError("joint_angles", f"must have shape ({NUM_JOINTS},)", qj.shape)
-        q = np.empty(self.pin_model.nq)
-        q[:7] = body.as_array()
+        q = np.empty(self._nq)
+        q[:3] = body.position_in_world
+        q[3:7] = body.quaternion_xyzw
         q[self.q_index] = qj
         return q
 
@@ -796,7 +799,8 @@ class DogKinematics:
         ``tau`` from the joint rows; no friction cone or unilateral limit is imposed.
         """
         s = np.asarray(load_shares, dtype=np.float64)
-        if s.shape != (4,) or not np.all(np.isfinite(s)) or np.any(s < 0.0) or np.any(s > 1.0) or not np.any(s > 0.0):
+        shares = s.tolist() if s.shape == (4,) else None
+        if shares is None or not all(0.0 <= v <= 1.0 for v in shares) or not any(v > 0.0 for v in shares):
             raise InvalidInputError("load_shares", "must be 4 numbers in [0, 1], at least one > 0", np.asarray(load_shares).tolist())
         q = self.configuration(body, joint_angles)
         model, data = self.pin_model, self.pin_data
@@ -806,12 +810,13 @@ class DogKinematics:
         cols = self._v_cols
         g = g_full[cols]
         J = np.zeros((4, 3, 6 + NUM_JOINTS))
-        for i, fid in enumerate(self.foot_frame_ids):
-            if s[i] > 0.0:
-                J[i] = pin.getFrameJacobian(model, data, int(fid), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3, cols]
+        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        for i, fid in enumerate(self._foot_frame_ints):
+            if shares[i] > 0.0:
+                J[i] = pin.getFrameJacobian(model, data, fid, lwa)[:3, cols]
         A = (J[:, :, :6] * s[:, None, None]).transpose(2, 0, 1).reshape(6, 12)  # base rows, scaled columns
         y = None
-        if np.count_nonzero(s) >= 3:  # the base rows have full rank: minimum norm by the normal equations
+        if sum(v != 0.0 for v in shares) >= 3:  # the base rows have full rank: minimum norm by the normal equations
             try:
                 y = A.T @ np.linalg.solve(A @ A.T, g[:6])
             except np.linalg.LinAlgError:  # collinear feet

@@ -937,13 +937,15 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         cfg = self.config
         if cfg.slip_rate_per_s <= 0.0:
             return
-        start = self._rng.random(4) < cfg.slip_rate_per_s * self.command_period_s
+        start = (self._rng.random(4) < cfg.slip_rate_per_s * self.command_period_s).tolist()
         t = self._time_s
+        until, was = self._slip_until_s.tolist(), self._slipping.tolist()
         for i in range(4):
-            if start[i] and not self._slipping[i]:
-                self._slip_until_s[i] = t + cfg.slip_duration_s
-            slipping = t < self._slip_until_s[i] - 1e-12
-            if slipping != self._slipping[i]:
+            if start[i] and not was[i]:
+                until[i] = t + cfg.slip_duration_s
+                self._slip_until_s[i] = until[i]
+            slipping = t < until[i] - 1e-12
+            if slipping != was[i]:
                 self._slipping[i] = slipping
                 self._apply_friction(i)
 
@@ -1010,14 +1012,21 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         return False
 
     def _update_patch_friction(self, forward_kinematics: bool = False) -> None:
-        """Which foot centres (x-y) lie in a patch now; change the frictions that changed."""
+        """Which foot centres (x-y) lie in a patch now (:meth:`_inside_patch`, inlined: every PD
+        tick); change the frictions that changed."""
         links = p.getLinkStates(self._robot, self._feet, computeForwardKinematics=int(forward_kinematics),
                                 physicsClientId=self._client)
+        grid, cell, in_patch = self._patch_grid, self._patch_cell, self._in_patch
         for i, link in enumerate(links):
             x, y, _ = link[4]
-            inside = self._inside_patch(x, y)
-            if inside != self._in_patch[i]:
-                self._in_patch[i] = inside
+            inside = False
+            for cx, cy, r2 in grid.get((math.floor(x / cell), math.floor(y / cell)), ()):
+                dx, dy = x - cx, y - cy
+                if dx * dx + dy * dy <= r2:
+                    inside = True
+                    break
+            if inside != in_patch[i]:
+                in_patch[i] = inside
                 self._apply_friction(i)
 
     def _placed_command(self, q_des: np.ndarray) -> np.ndarray:
@@ -1025,7 +1034,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         (draw a new offset there), then move each leg's commanded foot position by its offset."""
         cfg = self.config
         truth = self._state.truth if self._state.truth is not None else self._state
-        contacts = truth.foot_contacts
+        contacts = truth.foot_contacts.tolist()
         release = cfg.foot_placement_release_s
         for i in range(4):
             if contacts[i]:
@@ -1056,7 +1065,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         q = np.array(q_des, dtype=np.float64)
         # the world offsets (dx, dy, 0) in the body frame: R^T d, one row per leg
         targets = foot_positions_in_body(q, self.params) + self._placement_offsets @ truth.body_rotation[:2, :]
-        offset = np.array([bool(self._placement_offsets[i].any()) for i in range(4)])
+        offset = (self._placement_offsets != 0.0).any(axis=1)
         self._placement_skipped += int(_ik_legs_near_kernel(_scalar_constant_array(self.params), targets, offset, q,
                                                            _PLACEMENT_MAX_JOINT_CHANGE_RAD))
         return q

@@ -35,8 +35,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numba as nb
 import numpy as np
 
+from stack._blas_order import dot3, gemv3
 from stack.dog.model import BodyPose
 from stack.errors import InvalidInputError
 from stack.walk.body_controller import NOMINAL_TICK_S, check_dt, check_points, check_pose, tick_gain
@@ -133,6 +135,23 @@ class FlightFootController:
             x_prime = desired.to_body(X_d) + self._offset
         else:
             x_prime = check_points(commanded_foot_in_body, "commanded_foot_in_body", (3,))
+        e_world = np.empty(3)
+        suppressed = _update_kernel(x_prime, X_d, measured.position_in_world, measured.rotation, -tick_gain(self.config.gain, dt),
+                                    self.config.z_rule, float(self.config.max_offset_m), self._offset, e_world)
+        self.last_error_in_world_m = e_world
+        self.last_z_suppressed = bool(suppressed)
+
+    def _update_numpy(self, *, desired_body: BodyPose, measured_body: BodyPose, desired_foot_in_world: Any,
+                      dt_s: float = NOMINAL_TICK_S, commanded_foot_in_body: Any = None) -> None:
+        """:meth:`update` in numpy (the reference of its compiled update)."""
+        desired = check_pose(desired_body, "desired_body")
+        measured = check_pose(measured_body, "measured_body")
+        X_d = check_points(desired_foot_in_world, "desired_foot_in_world", (3,))
+        dt = check_dt(dt_s)
+        if commanded_foot_in_body is None:
+            x_prime = desired.to_body(X_d) + self._offset
+        else:
+            x_prime = check_points(commanded_foot_in_body, "commanded_foot_in_body", (3,))
         x_new = measured.to_body(X_d)
         e = x_prime - x_new
         R = measured.rotation
@@ -150,3 +169,35 @@ class FlightFootController:
             self._offset *= self.config.max_offset_m / n
         self.last_error_in_world_m = e_world
         self.last_z_suppressed = suppressed
+
+
+@nb.njit(cache=True)
+def _update_kernel(x_prime, X_d, mp, R, step_gain, z_rule, max_offset, offset, e_world):  # pragma: no cover - compiled
+    """Appendix D's update (:meth:`FlightFootController.update`) in scalar arithmetic rounded in
+    numpy's order (:mod:`stack._blas_order`): ``e = x' - POSE^-1(X_d)``, ``delta = step_gain R e``
+    (``step_gain = -k``), the z rule, ``I += R^T delta`` clipped to ``max_offset``. Updates
+    ``offset`` in place, fills ``e_world = R e``; returns whether the z rule dropped ``delta_z``."""
+    dx, dy, dz = X_d[0] - mp[0], X_d[1] - mp[1], X_d[2] - mp[2]
+    e = np.empty(3)
+    for j in range(3):
+        e[j] = x_prime[j] - dot3(dx, dy, dz, R[0, j], R[1, j], R[2, j])
+    for i in range(3):
+        e_world[i] = gemv3(R[i, 0], R[i, 1], R[i, 2], e[0], e[1], e[2])
+    d0, d1, d2 = step_gain * e_world[0], step_gain * e_world[1], step_gain * e_world[2]
+    suppressed = False
+    if z_rule and d2 < 0.0:
+        iz = dot3(R[2, 0], R[2, 1], R[2, 2], offset[0], offset[1], offset[2])
+        if not abs(iz + d2) < abs(iz):
+            d2 = 0.0
+            suppressed = True
+    u = np.empty(3)
+    for i in range(3):
+        u[i] = dot3(R[0, i], R[1, i], R[2, i], d0, d1, d2)
+    for i in range(3):
+        offset[i] += u[i]
+    n = math.sqrt(dot3(offset[0], offset[1], offset[2], offset[0], offset[1], offset[2]))
+    if n > max_offset:
+        f = max_offset / n
+        for i in range(3):
+            offset[i] *= f
+    return suppressed
