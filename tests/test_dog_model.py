@@ -421,3 +421,32 @@ def test_stance_forces_balance_gravity_and_follow_the_load_shares(kin):
     for bad in ([0, 0, 0, 0], [1, 1, 1, 1.5], [1, 1, -0.1, 1], [1, 1, 1], [np.nan, 1, 1, 1]):
         with pytest.raises(InvalidInputError, match="load_shares"):
             kin.stance_forces_and_torques(body, q, bad)
+
+
+def test_compiled_rotation_helpers_equal_the_numpy_ones():
+    """``stack.dog.rotations_compiled`` against ``rotation_from_vector``,
+    ``quaternion_xyzw_from_rotation`` and what ``BodyPose`` stores: bit for bit where numpy rounds
+    in ``stack._blas_order``'s orders, else to 1e-14."""
+    from stack._blas_order import numpy_orders_match
+    from stack.dog.model import quaternion_xyzw_from_rotation
+    from stack.dog.rotations_compiled import pose_rotation_kernel, quaternion_from_rotation_kernel, rotation_from_vector_kernel
+    from stack.walk.bumpers import rotation_from_vector
+
+    check = np.testing.assert_array_equal if numpy_orders_match() else (lambda a, b: np.testing.assert_allclose(a, b, atol=1e-14))
+    rng = np.random.default_rng(6)
+    for k in range(500):
+        v = rng.normal(size=3) * [1e-13, 1e-3, 1.0, 3.1][k % 4]
+        R = np.empty((3, 3))
+        rotation_from_vector_kernel(v[0], v[1], v[2], R)
+        check(R, rotation_from_vector(v))
+        quat = np.empty(4)
+        quaternion_from_rotation_kernel(R, quat)
+        check(quat, quaternion_xyzw_from_rotation(R))
+        stored, Rp = quat.copy(), np.empty((3, 3))
+        pose_rotation_kernel(stored, Rp)
+        pose = BodyPose(position_in_world=np.zeros(3), quaternion_xyzw=quat)
+        check(stored, pose.quaternion_xyzw)
+        check(Rp, pose.rotation)
+        trusted = BodyPose._trusted(np.zeros(3), stored, Rp)
+        check(trusted.as_array(), pose.as_array())
+        assert not trusted.rotation.flags.writeable

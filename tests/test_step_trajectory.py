@@ -667,3 +667,16 @@ def test_plan_step_input_errors():
         plan_step(hm, s, FL, s[FL], body_start=standing_pose(), next_target=[np.nan, 0, 0])
     with pytest.raises(InvalidInputError):
         walk_step().body_positions_at(np.nan)
+
+
+def test_flight_fraction_of_one_time_is_the_array_answer_bit_for_bit():
+    hm = heightmap_from_arrays(np.zeros((121, 161)), 0.005, (-0.4, -0.3))
+    s = square_stance()
+    s[:, 2] = R_FOOT
+    tr = plan_step(hm, s, FL, s[FL] + [0.05, 0.0, 0.0], body_start=standing_pose())
+    times = np.concatenate([np.linspace(-0.1, tr.duration_s + 0.1, 301), [tr.stance_duration_s, tr.duration_s, 0.0]])
+    want = tr.flight_fraction(times)
+    got = np.array([tr.flight_fraction(float(t)) for t in times])
+    np.testing.assert_array_equal(got, want)
+    with pytest.raises(InvalidInputError):
+        tr.flight_fraction(math.nan)

@@ -534,6 +534,7 @@ def test_compiled_bumper_tick_equals_the_numpy_path():
         hits += int(b.contact.in_collision.any())
         same(a.feet_in_body, b.feet_in_body)
         same(a.body_target.as_array(), b.body_target.as_array())
+        same(a.body_target.rotation, b.body_target.rotation)
         same(a.contact.centers_in_world, b.contact.centers_in_world)
         same(a.contact.penetration_m, b.contact.penetration_m)
         same(a.contact.normal_in_world, b.contact.normal_in_world)

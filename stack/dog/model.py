@@ -442,6 +442,18 @@ class BodyPose:
         object.__setattr__(self, "_rotation", R)
 
     @classmethod
+    def _trusted(cls, position_in_world: np.ndarray, quaternion_xyzw: np.ndarray, rotation: np.ndarray) -> "BodyPose":
+        """Internal: a pose from float64 arrays exactly as ``__post_init__`` makes them (a finite
+        position, the normalised quaternion and its rotation matrix, e.g. from
+        :func:`stack.dog.rotations_compiled.pose_rotation_kernel`): no checks, not copied (the
+        arrays become read-only)."""
+        pose = object.__new__(cls)
+        for name, a in (("position_in_world", position_in_world), ("quaternion_xyzw", quaternion_xyzw), ("_rotation", rotation)):
+            a.setflags(write=False)
+            object.__setattr__(pose, name, a)
+        return pose
+
+    @classmethod
     def identity(cls) -> "BodyPose":
         return cls(position_in_world=np.zeros(3), quaternion_xyzw=np.array([0.0, 0.0, 0.0, 1.0]))
 

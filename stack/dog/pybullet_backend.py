@@ -54,7 +54,7 @@ from typing import Any, Mapping
 import numba as nb
 import numpy as np
 
-from stack._blas_order import dot3, dot4
+from stack._blas_order import dot3
 from stack._pybullet import pybullet as p
 from stack.dog.backend import (
     COMMAND_PERIOD_S,
@@ -80,6 +80,7 @@ from stack.dog.model import (
     rotation_from_rpy,
     urdf_xml,
 )
+from stack.dog.rotations_compiled import quaternion_from_rotation_kernel, rotation_from_vector_kernel
 from stack.errors import InvalidInputError, NoSolutionError, PlantError
 from stack.terrain.heightmap import Heightmap
 
@@ -480,45 +481,12 @@ def _noisy_rotation_kernel(v, rotation, out, quaternion):  # pragma: no cover - 
     """``out = _rotation_from_vector(v) @ rotation`` (motion-capture orientation noise) and its
     unit quaternion ``(x, y, z, w)``, ``w >= 0`` (:func:`~stack.dog.model.quaternion_xyzw_from_rotation`),
     in scalar arithmetic rounded in numpy's order (:mod:`stack._blas_order`)."""
-    angle = math.sqrt(dot3(v[0], v[1], v[2], v[0], v[1], v[2]))
-    N = np.eye(3)
-    if angle >= 1e-12:
-        kx, ky, kz = v[0] / angle, v[1] / angle, v[2] / angle
-        K = np.array(((0.0, -kz, ky), (kz, 0.0, -kx), (-ky, kx, 0.0)))
-        s, c1 = math.sin(angle), 1.0 - math.cos(angle)
-        for i in range(3):
-            for j in range(3):
-                kk = dot3(K[i, 0], K[i, 1], K[i, 2], K[0, j], K[1, j], K[2, j])
-                N[i, j] = ((1.0 if i == j else 0.0) + s * K[i, j]) + c1 * kk
+    N = np.empty((3, 3))
+    rotation_from_vector_kernel(v[0], v[1], v[2], N)
     for i in range(3):
         for j in range(3):
             out[i, j] = dot3(N[i, 0], N[i, 1], N[i, 2], rotation[0, j], rotation[1, j], rotation[2, j])
-    R = out
-    t = (R[0, 0] + R[1, 1]) + R[2, 2]
-    if t > 0.0:
-        s = 2.0 * math.sqrt(t + 1.0)
-        quaternion[0] = (R[2, 1] - R[1, 2]) / s
-        quaternion[1] = (R[0, 2] - R[2, 0]) / s
-        quaternion[2] = (R[1, 0] - R[0, 1]) / s
-        quaternion[3] = 0.25 * s
-    else:
-        i = 0
-        if R[1, 1] > R[i, i]:
-            i = 1
-        if R[2, 2] > R[i, i]:
-            i = 2
-        j, k = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * math.sqrt(max(1.0 + R[i, i] - R[j, j] - R[k, k], 1e-300))
-        quaternion[i] = 0.25 * s
-        quaternion[j] = (R[j, i] + R[i, j]) / s
-        quaternion[k] = (R[k, i] + R[i, k]) / s
-        quaternion[3] = (R[k, j] - R[j, k]) / s
-    x, y, z, w = quaternion[0], quaternion[1], quaternion[2], quaternion[3]
-    n = math.sqrt(dot4(x, y, z, w, x, y, z, w))
-    x, y, z, w = x / n, y / n, z / n, w / n
-    if w < 0.0:
-        x, y, z, w = -x, -y, -z, -w
-    quaternion[0], quaternion[1], quaternion[2], quaternion[3] = x, y, z, w
+    quaternion_from_rotation_kernel(out, quaternion)
 
 
 @nb.njit(cache=True)

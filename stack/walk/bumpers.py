@@ -55,6 +55,7 @@ from stack.dog.kinematics import (
     stance_ik,
 )
 from stack.dog.model import LINK_NAMES, NUM_JOINTS, PARAMETERS, BodyPose, DogParameters, as_joint_angles
+from stack.dog.rotations_compiled import pose_rotation_kernel, quaternion_from_rotation_kernel, rotation_from_vector_kernel
 from stack.errors import InvalidInputError
 from stack.terrain.queries import _closest_points_kernel
 from stack.walk.body_controller import NOMINAL_TICK_S, check_dt, check_points, check_pose, check_stance_mask, interpolate_poses
@@ -417,6 +418,7 @@ class VirtualBumpers:
         lateral = np.array([g.position_hip_pitch_in_hip[1] for g in params.legs()])
         self._stretch_sq = lateral ** 2 + (params.upper_leg_length_m + params.lower_leg_length_m) ** 2
         self._ik_constants = _scalar_constant_array(params)
+        self._gains: dict[float, np.ndarray] = {}  # the compiled tick's gains per tick length
         self._leg_frames = _leg_offsets(params)
         if self.config.query == "grid":
             from stack.terrain.queries import grid_sphere_queries
@@ -662,27 +664,32 @@ class VirtualBumpers:
         """The tick's common case in one compiled call (:func:`_correction_kernel`); None when it
         needs the numpy path (a foot near or beyond its reach, a centre on the surface)."""
         cfg = self.config
-        scale = dt / NOMINAL_TICK_S
-        gains = np.array((cfg.stiffness_n_per_m, cfg.position_gain_m_per_n * scale, cfg.rotation_gain_rad_per_n_m * scale,
-                          cfg.max_step_z_m * scale, cfg.max_step_rotation_rad * scale, cfg.max_offset_z_m,
-                          cfg.max_rotation_rad, math.exp(-dt / cfg.release_time_s)))
+        gains = self._gains.get(dt)
+        if gains is None:
+            scale = dt / NOMINAL_TICK_S
+            gains = np.array((cfg.stiffness_n_per_m, cfg.position_gain_m_per_n * scale, cfg.rotation_gain_rad_per_n_m * scale,
+                              cfg.max_step_z_m * scale, cfg.max_step_rotation_rad * scale, cfg.max_offset_z_m,
+                              cfg.max_rotation_rad, math.exp(-dt / cfg.release_time_s)))
+            self._gains[dt] = gains
         n = self.radii_m.shape[0]
         feet_b, q = np.empty((4, 3)), np.empty(NUM_JOINTS)
         centers, depth, normal, forces = np.empty((n, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, 3))
         force, torque, state = np.empty(3), np.empty(3), np.empty(4)
-        p_o, R_o, feet_out = np.empty(3), np.empty((3, 3)), np.empty((4, 3))
+        p_o, R_o, feet_out, quat_o, R_pose = np.empty(3), np.empty((3, 3)), np.empty((4, 3)), np.empty(4), np.empty((3, 3))
         hip, pitch, knee, foot = self._leg_frames
         H, res, ox, oy = self._grid_args
         status = _correction_kernel(
             target.position_in_world, target.rotation, np.ascontiguousarray(X), stance, float(blend), float(self._z_m),
             self._rotvec, self._anchor_in_body, self._hip_in_body, self._stretch_sq, float(cfg.reach_margin_m),
             self._ik_constants, hip, pitch, knee, foot, self._link_index, self._offsets, self.radii_m,
-            H, res, ox, oy, gains, feet_b, q, centers, depth, normal, forces, force, torque, state, p_o, R_o, feet_out)
+            H, res, ox, oy, gains, feet_b, q, centers, depth, normal, forces, force, torque, state, p_o, R_o, feet_out,
+            quat_o, R_pose)
         if status != FAST_OK:
             return None
         self._z_m = float(state[0])
         self._rotvec = state[1:].copy()
-        corrected = target if self._z_m == 0.0 and not self._rotvec.any() else BodyPose.from_rotation(p_o, R_o)
+        # BodyPose.from_rotation(p_o, R_o), its quaternion and rotation computed in the kernel
+        corrected = target if self._z_m == 0.0 and not self._rotvec.any() else BodyPose._trusted(p_o, quat_o, R_pose)
         contact = BumperContact(centers_in_world=centers, penetration_m=depth, normal_in_world=normal,
                                 sphere_forces_in_world_n=forces, force_in_world_n=force.copy(), torque_in_world_nm=torque.copy())
         return BumperResult(body_target=corrected, feet_in_body=feet_out, reachable=np.ones(4, dtype=bool), contact=contact,
@@ -748,28 +755,10 @@ FAST_FALLBACK = 1  # a foot near or beyond its reach, a joint limit, or a degene
 
 
 @nb.njit(cache=True)
-def _rotvec_to_matrix(vx, vy, vz, R):  # pragma: no cover - compiled
-    """``R (3, 3)`` = :func:`rotation_from_vector` of ``(vx, vy, vz)`` (Rodrigues, numpy's rounding)."""
-    angle = math.sqrt(dot3(vx, vy, vz, vx, vy, vz))
-    if angle < 1e-12:
-        for i in range(3):
-            for j in range(3):
-                R[i, j] = 1.0 if i == j else 0.0
-        return
-    kx, ky, kz = vx / angle, vy / angle, vz / angle
-    K = np.array(((0.0, -kz, ky), (kz, 0.0, -kx), (-ky, kx, 0.0)))
-    s, c1 = math.sin(angle), 1.0 - math.cos(angle)
-    for i in range(3):
-        for j in range(3):
-            kk = dot3(K[i, 0], K[i, 1], K[i, 2], K[0, j], K[1, j], K[2, j])
-            R[i, j] = ((1.0 if i == j else 0.0) + s * K[i, j]) + c1 * kk
-
-
-@nb.njit(cache=True)
 def _pose_kernel(p_t, R_t, z_m, rotvec, weight, p, R):  # pragma: no cover - compiled
     """``VirtualBumpers._pose``: ``p = p_t + (0, 0, weight z)``, ``R = rot(weight rotvec) R_t``."""
     Rw = np.empty((3, 3))
-    _rotvec_to_matrix(weight * rotvec[0], weight * rotvec[1], weight * rotvec[2], Rw)
+    rotation_from_vector_kernel(weight * rotvec[0], weight * rotvec[1], weight * rotvec[2], Rw)
     p[0], p[1], p[2] = p_t[0], p_t[1], p_t[2] + weight * z_m
     for i in range(3):
         for j in range(3):
@@ -881,13 +870,14 @@ def _correction_kernel(p_t, R_t, X, stance, blend, z_m, rotvec,
                        hip, pitch, knee, foot, link_index, offsets, radii,
                        H, res, ox, oy, gains,
                        feet_b, q, centers, depth, normal, forces, force, torque,
-                       new_state, p_o, R_o, feet_out):  # pragma: no cover - compiled
+                       new_state, p_o, R_o, feet_out, quat_o, R_pose):  # pragma: no cover - compiled
     """One tick of :meth:`VirtualBumpers.body_correction` in its common case (no reach force).
 
     ``gains``: ``(stiffness, position gain * scale, rotation gain * scale, max step z, max step
     rotation, max offset z, max rotation, decay)``. Fills the output arrays (``new_state`` =
-    ``(z, rotvec)`` after the tick) and returns :data:`FAST_OK`, or :data:`FAST_FALLBACK` with
-    nothing of the controller's state touched."""
+    ``(z, rotvec)`` after the tick; ``quat_o``, ``R_pose``: the corrected pose's quaternion and
+    rotation as ``BodyPose.from_rotation(p_o, R_o)`` stores them) and returns :data:`FAST_OK`, or
+    :data:`FAST_FALLBACK` with nothing of the controller's state touched."""
     p = np.empty(3)
     R = np.empty((3, 3))
     _pose_kernel(p_t, R_t, z_m, rotvec, 1.0, p, R)
@@ -943,4 +933,6 @@ def _correction_kernel(p_t, R_t, X, stance, blend, z_m, rotvec,
     w = new_state[1:]
     _pose_kernel(p_t, R_t, z_new, w, 1.0, p_o, R_o)
     _feet_in_body_kernel(p_t, R_t, z_new, w, p_o, R_o, X, stance, blend, feet_out)
+    quaternion_from_rotation_kernel(R_o, quat_o)
+    pose_rotation_kernel(quat_o, R_pose)
     return FAST_OK

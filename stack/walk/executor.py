@@ -305,6 +305,7 @@ class StepExecutor:
         extra_ticks = 0
         wait_ticks = 0
         press = np.zeros(4)  # [m] how far each support foot is pressed below its foothold
+        pressing = False  # press.any()
         max_extra = int(round(self.config.touchdown_extra_s / dt))
         gate_margin = self.config.liftoff_com_margin_m
         max_gate = int(round(self.config.liftoff_wait_s / dt))
@@ -312,6 +313,7 @@ class StepExecutor:
         gate_timeout = False
         liftoff_margin = math.nan
         lean = np.zeros(3)  # [m] body-target shift from B1' towards B1 while waiting to lift off
+        leaning = False  # lean.any()
         targets = traj.body_targets
         lean_full = np.asarray(targets.b1.position_in_world, dtype=np.float64) - np.asarray(targets.b1_prime.position_in_world, dtype=np.float64)
         lean_full[2] = 0.0
@@ -333,11 +335,11 @@ class StepExecutor:
             if tau >= traj.duration_s and extra_ticks > 0:
                 feet_des = feet_des.copy()
                 feet_des[leg, 2] -= min(self.config.touchdown_push_m, 0.001 * extra_ticks)
-            if press.any():
+            if pressing:
                 feet_des = feet_des.copy()
                 feet_des[:, 2] -= press
             body_position = cmd.body_position_in_world
-            if lean.any():
+            if leaning:
                 fade = 1.0 - float(traj.flight_fraction(tt)) if in_flight else 1.0
                 body_position = body_position + fade * lean
             body_des = BodyPose(position_in_world=body_position, quaternion_xyzw=cmd.body_quaternion_xyzw)
@@ -364,11 +366,13 @@ class StepExecutor:
                 # a support foot without contact is pressed down (1 mm per tick, at most
                 # touchdown_push_m); the flight foot is not lifted until all three support feet
                 # are down (at most touchdown_extra_s of waiting)
-                support = np.ones(4, dtype=bool)
-                support[leg] = False
-                missing = support & ~contacts.astype(bool)
-                press = np.where(missing, np.minimum(press + 0.001, self.config.touchdown_push_m), press)
-                if (not in_flight and missing.any() and tau + dt * rate_scale >= traj.stance_duration_s
+                touching = contacts.tolist()
+                missing = [i != leg and not touching[i] for i in range(4)]
+                any_missing = any(missing)
+                if any_missing:
+                    press = np.where(missing, np.minimum(press + 0.001, self.config.touchdown_push_m), press)
+                    pressing = bool(press.any())
+                if (not in_flight and any_missing and tau + dt * rate_scale >= traj.stance_duration_s
                         and wait_ticks < max_extra):
                     rate = 0.0
                     wait_ticks += 1
@@ -384,6 +388,7 @@ class StepExecutor:
                             d = lean_full - lean
                             n = float(np.linalg.norm(d))
                             lean = lean_full.copy() if n <= lean_step else lean + d * (lean_step / n)
+                            leaning = bool(lean.any())
                         else:
                             gate_timeout = True
             if drop is not None:

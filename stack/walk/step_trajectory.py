@@ -435,6 +435,15 @@ class StepTrajectory:
 
     def flight_fraction(self, times_s: Any) -> np.ndarray:
         """The foot path's parameter ``u`` in [0, 1] at the given times (0 during the stance phase)."""
+        if isinstance(times_s, (float, int)) and not isinstance(times_s, bool):
+            # one time (the control tick): the same clips in Python floats
+            t = float(times_s)
+            if not math.isfinite(t):
+                raise InvalidInputError("times_s", "must be finite [s]", None)
+            d = self.duration_s
+            t = 0.0 if t < 0.0 else (d if t > d else t)
+            u = (t - self.stance_duration_s) / self.flight_duration_s
+            return np.float64(0.0 if u < 0.0 else (1.0 if u > 1.0 else u))
         t = self._clock(times_s)
         return np.clip((t - self.stance_duration_s) / self.flight_duration_s, 0.0, 1.0)
 
