@@ -569,6 +569,10 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         self._sin_limit = math.sin(min(limit, 0.5 * math.pi))
         self._limits = params.torque_limits()
         self._limits_list = self._limits.tolist()
+        noises = ((cfg.position_noise_std_m, 3), (cfg.orientation_noise_std_rad, 3), (cfg.joint_angle_noise_std_rad, NUM_JOINTS),
+                  (cfg.joint_rate_noise_std_rad_s, NUM_JOINTS))
+        scales = [np.full(n, float(std)) for std, n in noises if std > 0.0]
+        self._noise_scales = np.concatenate(scales) if scales else None  # per-draw std of the measurement noise
         self._seed_streams(cfg.seed)
         self._tmp_dir = None
         self._urdf_path = URDF_PATH
@@ -1028,11 +1032,13 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
                         self._placement_offsets[i] *= left / max(left + self.command_period_s / release, 1e-12)
         if not self._placement_offsets.any():
             return q_des
-        from stack.dog.kinematics import _ik_legs_near_kernel, _scalar_constant_array, foot_positions_in_body
+        from stack.dog.kinematics import _fk_constant_array, _fk_feet_kernel, _ik_legs_near_kernel, _scalar_constant_array
 
         q = np.array(q_des, dtype=np.float64)
+        feet = np.empty((4, 3))
+        _fk_feet_kernel(_fk_constant_array(self.params), q, feet)  # foot_positions_in_body(q)
         # the world offsets (dx, dy, 0) in the body frame: R^T d, one row per leg
-        targets = foot_positions_in_body(q, self.params) + self._placement_offsets @ truth.body_rotation[:2, :]
+        targets = feet + self._placement_offsets @ truth.body_rotation[:2, :]
         offset = (self._placement_offsets != 0.0).any(axis=1)
         self._placement_skipped += int(_ik_legs_near_kernel(_scalar_constant_array(self.params), targets, offset, q,
                                                            _PLACEMENT_MAX_JOINT_CHANGE_RAD))
@@ -1068,16 +1074,23 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
                                        body_velocity_in_world_m_s=np.array(lin),
                                        body_angular_velocity_in_world_rad_s=np.array(ang),
                                        joint_angles_rad=q.copy(), joint_rates_rad_s=dq.copy(), **common)
+        # one draw for every noise that is on, in the order position, orientation, joint angles,
+        # joint rates (the same numbers as one draw per noise: the stream is consumed in order)
+        noise = rng.normal(0.0, self._noise_scales) if self._noise_scales is not None else None
+        k = 0
         if cfg.position_noise_std_m > 0.0:
-            position = position + rng.normal(0.0, cfg.position_noise_std_m, 3)
+            position = position + noise[k:k + 3]
+            k += 3
         if cfg.orientation_noise_std_rad > 0.0:
             noisy, quaternion = np.empty((3, 3)), np.empty(4)
-            _noisy_rotation_kernel(rng.normal(0.0, cfg.orientation_noise_std_rad, 3), rotation, noisy, quaternion)
+            _noisy_rotation_kernel(noise[k:k + 3], rotation, noisy, quaternion)
             rotation = noisy
+            k += 3
         if cfg.joint_angle_noise_std_rad > 0.0:
-            q = q + rng.normal(0.0, cfg.joint_angle_noise_std_rad, NUM_JOINTS)
+            q = q + noise[k:k + NUM_JOINTS]
+            k += NUM_JOINTS
         if cfg.joint_rate_noise_std_rad_s > 0.0:
-            dq = dq + rng.normal(0.0, cfg.joint_rate_noise_std_rad_s, NUM_JOINTS)
+            dq = dq + noise[k:k + NUM_JOINTS]
         v, w = np.array(lin), np.array(ang)
         if cfg.twist_from_pose_differences and self._prev_measured is not None:
             t_prev, prev_position, prev_rotation = self._prev_measured
