@@ -255,8 +255,8 @@ class BodyControllerII(BodyController):
     def update(self, *, desired_body: BodyPose, measured_body: BodyPose, measured_joint_angles_rad: Any,
                stance_mask: Any, dt_s: float = NOMINAL_TICK_S) -> None:
         """:meth:`BodyController.update` (same arguments) in one compiled call
-        (:func:`_update_ii_kernel`, the same algorithm in scalar arithmetic; tests: the numpy
-        path to 1e-12)."""
+        (:func:`_update_ii_kernel`: the same algorithm in scalar arithmetic, rounded in numpy's
+        order; tests: bit for bit against :meth:`_update_numpy`)."""
         desired = check_pose(desired_body, "desired_body")
         measured = check_pose(measured_body, "measured_body")
         q = as_joint_angles(measured_joint_angles_rad, "measured_joint_angles_rad")

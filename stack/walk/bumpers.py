@@ -33,6 +33,11 @@ terrain BVH (~3 us when clear), then ``TerrainMesh.sphere_queries`` (FCL contact
 points; ~0.2 ms per sphere) for the intersecting ones; ``"grid"`` (default, for the control
 budget) -- ``grid_sphere_queries`` (numba on the same triangles, equal to the FCL answers to
 1e-16 m, ``docs/terrain.md``), bounded at zero clearance. Costs: ``docs/walk_controllers.md``.
+
+With the grid backend, a tick whose foot targets are all comfortably in reach (the common case)
+runs as one compiled kernel (:func:`_correction_kernel`, ~25 us instead of ~190 us), rounded in
+numpy's order (:mod:`stack._blas_order`) so that its answers equal the numpy path's bit for bit;
+the numpy path handles every other tick and is the reference of the tests.
 """
 
 from __future__ import annotations
