@@ -493,3 +493,113 @@ def test_bumper_input_checks():
         bumpers.body_correction(standing_pose())
     with pytest.raises(InvalidInputError):
         bumpers.body_correction(standing_pose(), joint_angles_rad=Q_STAND, feet_in_world=np.zeros((4, 3)))
+
+
+def test_compiled_bumper_tick_equals_the_numpy_path():
+    """The compiled common case of ``body_correction`` (and of ``solve_legs``) against the numpy
+    path, tick by tick over a sequence of targets on rough ground (spheres in and out of the
+    terrain, flight and stance feet, the leaky correction carried over): bit for bit where numpy
+    rounds in the orders of :mod:`stack._blas_order` (the project's machine), else to 1e-12."""
+    from stack._blas_order import numpy_orders_match
+
+    exact = numpy_orders_match()
+
+    def same(a, b, atol=1e-12):
+        if exact:
+            np.testing.assert_array_equal(a, b)
+        else:
+            np.testing.assert_allclose(a, b, atol=atol)
+    rng = np.random.default_rng(11)
+    xs = np.arange(-0.3, 0.3 + 1e-9, 0.005)
+    X_, Y_ = np.meshgrid(xs, xs)
+    H = 0.03 * np.sin(25.0 * X_) * np.cos(19.0 * Y_) + 0.02 * rng.random(X_.shape)
+    hm = heightmap_from_arrays(H, 0.005, (-0.3, -0.3))
+    fast, ref = VirtualBumpers(hm), VirtualBumpers(hm)
+    feet_w = standing_pose().to_world(FEET_STAND_IN_BODY)
+    compiled = []
+    original = fast._body_correction_compiled
+    fast._body_correction_compiled = lambda *args: compiled.append(original(*args)) or compiled[-1]
+    hits = 0
+    for k in range(400):
+        target = standing_pose(dx=0.02 * math.sin(0.05 * k), dy=0.01 * math.cos(0.07 * k), dz=-0.05 + 0.03 * math.sin(0.031 * k),
+                               roll=0.1 * math.sin(0.04 * k), pitch=0.1 * math.cos(0.05 * k), yaw=0.05)
+        stance = np.ones(4, dtype=bool)
+        if k % 3:
+            stance[k % 4] = False
+        fraction = (k % 50) / 49.0
+        feet = feet_w + rng.normal(scale=0.01, size=(4, 3))
+        a = fast.body_correction(target, feet_in_world=feet, stance_mask=stance, flight_phase_fraction=fraction)
+        blend = flight_blend_weight(fraction, ref.config.flight_blend_start)
+        b = ref._body_correction_numpy(target, np.asarray(feet, dtype=np.float64), stance, blend, 0.01)
+        hits += int(b.contact.in_collision.any())
+        same(a.feet_in_body, b.feet_in_body)
+        same(a.body_target.as_array(), b.body_target.as_array())
+        same(a.body_target.rotation, b.body_target.rotation)
+        same(a.contact.centers_in_world, b.contact.centers_in_world)
+        same(a.contact.penetration_m, b.contact.penetration_m)
+        same(a.contact.normal_in_world, b.contact.normal_in_world)
+        same(a.force_in_world_n, b.force_in_world_n)
+        same(a.torque_in_world_nm, b.torque_in_world_nm)
+        same(a.reach_forces_in_world_n, b.reach_forces_in_world_n)
+        assert a.reachable.tolist() == b.reachable.tolist()
+        same(a.correction_z_m, b.correction_z_m)
+        same(a.correction_rotation_in_world_rad, b.correction_rotation_in_world_rad)
+        ref._z_m, ref._rotvec = fast._z_m, fast._rotvec.copy()  # same state into the next tick
+        x = a.feet_in_body + rng.normal(scale=0.005, size=(4, 3))
+        q_fast, reach_fast, ok_fast = fast.solve_legs(x)
+        q_ref, reach_ref, ok_ref = VirtualBumpers._solve_legs_numpy(fast, x)
+        same(q_fast, q_ref)
+        same(reach_fast, reach_ref)
+        assert ok_fast.tolist() == ok_ref.tolist()
+    assert hits > 50 and 100 < sum(r is not None for r in compiled) < 400  # both paths taken
+
+
+def test_compiled_body_controller_ii_update_equals_the_numpy_update():
+    """``BodyControllerII.update`` (compiled) against the numpy update of the base class: the
+    integrators tick by tick, bit for bit where numpy rounds in :mod:`stack._blas_order`'s orders."""
+    from stack._blas_order import numpy_orders_match
+
+    exact = numpy_orders_match()
+    rng = np.random.default_rng(8)
+    fast, ref = BodyControllerII(), BodyControllerII()
+    for k in range(300):
+        desired = standing_pose(*rng.normal(scale=0.02, size=3), *rng.normal(scale=0.1, size=3))
+        measured = standing_pose(*rng.normal(scale=0.02, size=3), *rng.normal(scale=0.1, size=3))
+        if k % 7 == 0:
+            measured = desired  # the slerp's near-identity branch
+        q = Q_STAND + rng.normal(scale=0.05, size=12)
+        stance = rng.random(4) < 0.8
+        args = dict(desired_body=desired, measured_body=measured, measured_joint_angles_rad=q, stance_mask=stance, dt_s=0.01)
+        fast.update(**args)
+        ref._update_numpy(**args)
+        if exact:
+            np.testing.assert_array_equal(fast.offsets_in_body, ref.offsets_in_body)
+        else:
+            np.testing.assert_allclose(fast.offsets_in_body, ref.offsets_in_body, atol=1e-12)
+    assert np.abs(fast.offsets_in_body).max() > 1e-3
+
+
+def test_compiled_flight_foot_update_equals_the_numpy_update():
+    """``FlightFootController.update`` (compiled) against its numpy reference, with and without a
+    commanded target, the z rule acting and the clip: bit for bit where numpy rounds in
+    :mod:`stack._blas_order`'s orders, else to 1e-12."""
+    from stack._blas_order import numpy_orders_match
+
+    exact = numpy_orders_match()
+    rng = np.random.default_rng(9)
+    fast, ref = FlightFootController(max_offset_m=0.01), FlightFootController(max_offset_m=0.01)
+    suppressed = 0
+    for k in range(400):
+        desired = standing_pose(*rng.normal(scale=0.01, size=3), *rng.normal(scale=0.05, size=3))
+        measured = standing_pose(*rng.normal(scale=0.01, size=3), *rng.normal(scale=0.05, size=3))
+        X_d = desired.to_world(FEET_STAND_IN_BODY[0]) + rng.normal(scale=0.01, size=3)
+        cmd = None if k % 3 == 0 else desired.to_body(X_d) + rng.normal(scale=0.005, size=3)
+        args = dict(desired_body=desired, measured_body=measured, desired_foot_in_world=X_d, dt_s=0.01, commanded_foot_in_body=cmd)
+        fast.update(**args)
+        ref._update_numpy(**args)
+        check = np.testing.assert_array_equal if exact else (lambda a, b: np.testing.assert_allclose(a, b, atol=1e-12))
+        check(fast.offset_in_body, ref.offset_in_body)
+        check(fast.last_error_in_world_m, ref.last_error_in_world_m)
+        assert fast.last_z_suppressed == ref.last_z_suppressed
+        suppressed += fast.last_z_suppressed
+    assert 20 < suppressed < 380

@@ -225,11 +225,45 @@ def leg_forward_kinematics(leg: str | int, leg_joint_angles: Any, params: DogPar
 
 def foot_positions_in_body(joint_angles: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
     """Closed-form FK of all feet: ``(..., 12)`` [rad] -> ``(..., 4, 3)`` foot-sphere centres in the
-    body frame [m] (vectorised; equals Pinocchio's FK, see the tests)."""
+    body frame [m] (vectorised; equals Pinocchio's FK, see the tests). One configuration
+    ``(12,)`` (the control loop's case) takes a compiled scalar path with the same arithmetic
+    (bit-identical to the vectorised one, tests)."""
     q = as_joint_angles(joint_angles)
+    if q.shape == (NUM_JOINTS,):
+        out = np.empty((4, 3))
+        _fk_feet_kernel(_fk_constant_array(params), np.ascontiguousarray(q), out)
+        return out
     q = q.reshape(*q.shape[:-1], 4, 3)
     k = _leg_constants(params)
     return _fk_core(q, k["hip"], k["e"], k["l1"], k["fx"], k["l2"])
+
+
+@functools.lru_cache(maxsize=8)
+def _fk_constant_array(params: DogParameters) -> np.ndarray:
+    """``(4, 7)`` per-leg FK constants ``(hip x, y, z, e, l1, fx, l2)`` for :func:`_fk_feet_kernel`."""
+    k = _leg_constants(params)
+    out = np.ascontiguousarray(np.column_stack([k["hip"], k["e"], k["l1"], k["fx"], k["l2"]]), dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+@nb.njit(cache=True)
+def _fk_feet_kernel(C, q, out):  # pragma: no cover - compiled
+    """:func:`_fk_core` for one configuration ``q (12,)`` in scalar arithmetic, the same operations
+    in the same order: ``out (4, 3)`` foot-sphere centres in the body frame [m]."""
+    for i in range(4):
+        hx, hy, hz, e, l1, fx, l2 = C[i, 0], C[i, 1], C[i, 2], C[i, 3], C[i, 4], C[i, 5], C[i, 6]
+        q0, q1, q2 = q[3 * i], q[3 * i + 1], q[3 * i + 2]
+        c2, s2 = math.cos(q2), math.sin(q2)
+        ax = fx * c2 - l2 * s2
+        az = -l1 - fx * s2 - l2 * c2
+        c1, s1 = math.cos(q1), math.sin(q1)
+        wx = ax * c1 + az * s1
+        wz = -ax * s1 + az * c1
+        c0, s0 = math.cos(q0), math.sin(q0)
+        out[i, 0] = wx + hx
+        out[i, 1] = (c0 * e - s0 * wz) + hy
+        out[i, 2] = (s0 * e + c0 * wz) + hz
 
 
 def knee_positions_in_body(joint_angles: Any, params: DogParameters = PARAMETERS) -> np.ndarray:
@@ -392,6 +426,29 @@ def _ik_feet_kernel(C, P, q, reasons):  # pragma: no cover - compiled
         q[3 * i + 1] = q1
         q[3 * i + 2] = q2
         reasons[i] = r
+
+
+@nb.njit(cache=True)
+def _ik_legs_near_kernel(C, targets, offset, q, max_change):  # pragma: no cover - compiled
+    """For each leg with ``offset[i]``: the closed-form IK (:func:`solve_leg_ik`) of its target
+    ``targets[i]`` (body frame [m]) replaces the leg's three angles in ``q (12,)``, unless it is
+    unreachable or moves a joint by more than ``max_change`` [rad] (another IK branch). Returns
+    how many legs were skipped (the backend's foot-placement noise)."""
+    skipped = 0
+    for i in range(4):
+        if not offset[i]:
+            continue
+        a, b, c, reason = _ik_leg_kernel(C[i], targets[i, 0], targets[i, 1], targets[i, 2])
+        if reason != 0:
+            skipped += 1
+            continue
+        x, y, z = q[3 * i], q[3 * i + 1], q[3 * i + 2]
+        if max(abs(a - x), abs(b - y), abs(c - z)) > max_change:
+            skipped += 1
+            continue
+        q[3 * i], q[3 * i + 1], q[3 * i + 2] = a, b, c
+    return skipped
+
 
 
 def _ik_scalar(i: int, px: float, py: float, pz: float, params: DogParameters) -> tuple[float, float, float, int]:
@@ -606,12 +663,14 @@ class DogKinematics:
             raise InvalidInputError("urdf_path", "joints missing from the URDF", missing)
         joints = [m.joints[m.getJointId(n)] for n in JOINT_NAMES]
         self.q_index = np.array([j.idx_q for j in joints])  # JOINT_NAMES order -> Pinocchio q
+        self._nq = int(m.nq)
         self.v_index = np.array([j.idx_v for j in joints])
         self.foot_frame_ids = [int(m.getFrameId(n, pin.FrameType.BODY)) for n in FOOT_FRAME_NAMES]
         self.link_frame_ids = {n: m.getFrameId(n, pin.FrameType.BODY) for n in LINK_NAMES}
         bad = [n for n, i in self.link_frame_ids.items() if i >= m.nframes]
         if bad:
             raise InvalidInputError("urdf_path", "links missing from the URDF", bad)
+        self._foot_frame_ints = tuple(int(f) for f in self.foot_frame_ids)
         self._leg_v_cols = [self.v_index[3 * i:3 * i + 3] for i in range(4)]
         self._v_cols = np.concatenate([np.arange(6), self.v_index])  # free flyer, then JOINT_NAMES order
         armature = np.zeros(m.nv)
@@ -627,8 +686,9 @@ class DogKinematics:
         qj = as_joint_angles(joint_angles)
         if qj.shape != (NUM_JOINTS,):
             raise InvalidInputError("joint_angles", f"must have shape ({NUM_JOINTS},)", qj.shape)
-        q = np.empty(self.pin_model.nq)
-        q[:7] = body.as_array()
+        q = np.empty(self._nq)
+        q[:3] = body.position_in_world
+        q[3:7] = body.quaternion_xyzw
         q[self.q_index] = qj
         return q
 
@@ -739,7 +799,8 @@ class DogKinematics:
         ``tau`` from the joint rows; no friction cone or unilateral limit is imposed.
         """
         s = np.asarray(load_shares, dtype=np.float64)
-        if s.shape != (4,) or not np.all(np.isfinite(s)) or np.any(s < 0.0) or np.any(s > 1.0) or not np.any(s > 0.0):
+        shares = s.tolist() if s.shape == (4,) else None
+        if shares is None or not all(0.0 <= v <= 1.0 for v in shares) or not any(v > 0.0 for v in shares):
             raise InvalidInputError("load_shares", "must be 4 numbers in [0, 1], at least one > 0", np.asarray(load_shares).tolist())
         q = self.configuration(body, joint_angles)
         model, data = self.pin_model, self.pin_data
@@ -749,12 +810,13 @@ class DogKinematics:
         cols = self._v_cols
         g = g_full[cols]
         J = np.zeros((4, 3, 6 + NUM_JOINTS))
-        for i, fid in enumerate(self.foot_frame_ids):
-            if s[i] > 0.0:
-                J[i] = pin.getFrameJacobian(model, data, int(fid), pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3, cols]
+        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        for i, fid in enumerate(self._foot_frame_ints):
+            if shares[i] > 0.0:
+                J[i] = pin.getFrameJacobian(model, data, fid, lwa)[:3, cols]
         A = (J[:, :, :6] * s[:, None, None]).transpose(2, 0, 1).reshape(6, 12)  # base rows, scaled columns
         y = None
-        if np.count_nonzero(s) >= 3:  # the base rows have full rank: minimum norm by the normal equations
+        if sum(v != 0.0 for v in shares) >= 3:  # the base rows have full rank: minimum norm by the normal equations
             try:
                 y = A.T @ np.linalg.solve(A @ A.T, g[:6])
             except np.linalg.LinAlgError:  # collinear feet

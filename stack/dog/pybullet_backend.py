@@ -51,8 +51,10 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
+import numba as nb
 import numpy as np
 
+from stack._blas_order import dot3
 from stack._pybullet import pybullet as p
 from stack.dog.backend import (
     COMMAND_PERIOD_S,
@@ -75,10 +77,10 @@ from stack.dog.model import (
     BodyPose,
     DogParameters,
     as_joint_angles,
-    quaternion_xyzw_from_rotation,
     rotation_from_rpy,
     urdf_xml,
 )
+from stack.dog.rotations_compiled import quaternion_from_rotation_kernel, rotation_from_vector_kernel
 from stack.errors import InvalidInputError, NoSolutionError, PlantError
 from stack.terrain.heightmap import Heightmap
 
@@ -474,6 +476,53 @@ def _rotation_from_vector(v: np.ndarray) -> np.ndarray:
     return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
 
 
+@nb.njit(cache=True)
+def _noisy_rotation_kernel(v, rotation, out, quaternion):  # pragma: no cover - compiled
+    """``out = _rotation_from_vector(v) @ rotation`` (motion-capture orientation noise) and its
+    unit quaternion ``(x, y, z, w)``, ``w >= 0`` (:func:`~stack.dog.model.quaternion_xyzw_from_rotation`),
+    in scalar arithmetic rounded in numpy's order (:mod:`stack._blas_order`)."""
+    N = np.empty((3, 3))
+    rotation_from_vector_kernel(v[0], v[1], v[2], N)
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = dot3(N[i, 0], N[i, 1], N[i, 2], rotation[0, j], rotation[1, j], rotation[2, j])
+    quaternion_from_rotation_kernel(out, quaternion)
+
+
+@nb.njit(cache=True)
+def _relative_rotation_vector_kernel(rotation, prev_rotation, elapsed, w):  # pragma: no cover - compiled
+    """``w = _rotation_vector(rotation @ prev_rotation.T) / elapsed`` [rad/s]: the measured angular
+    velocity from two poses ``elapsed`` [s] apart, in scalar arithmetic rounded in numpy's order."""
+    R = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = dot3(rotation[i, 0], rotation[i, 1], rotation[i, 2], prev_rotation[j, 0], prev_rotation[j, 1], prev_rotation[j, 2])
+    c = max(-1.0, min(1.0, 0.5 * (((R[0, 0] + R[1, 1]) + R[2, 2]) - 1.0)))
+    angle = math.acos(c)
+    wx, wy, wz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    if angle < 1e-6:
+        w[0], w[1], w[2] = 0.5 * wx / elapsed, 0.5 * wy / elapsed, 0.5 * wz / elapsed
+    elif angle > math.pi - 1e-6:  # near pi: the axis from the symmetric part
+        d = np.empty(3)
+        for a in range(3):
+            d[a] = math.sqrt(max((R[a, a] + 1.0) / 2.0, 0.0))
+        i = 0
+        if d[1] > d[i]:
+            i = 1
+        if d[2] > d[i]:
+            i = 2
+        den = math.sqrt(max(2.0 * (1.0 + R[i, i]), 1e-300))
+        ax = np.empty(3)
+        for a in range(3):
+            ax[a] = (R[a, i] + (1.0 if a == i else 0.0)) / den
+        n = math.sqrt(dot3(ax[0], ax[1], ax[2], ax[0], ax[1], ax[2]))
+        for a in range(3):
+            w[a] = ax[a] / n * angle / elapsed
+    else:
+        f = angle / (2.0 * math.sin(angle))
+        w[0], w[1], w[2] = wx * f / elapsed, wy * f / elapsed, wz * f / elapsed
+
+
 # --------------------------------------------------------------------------- backend
 class PyBulletQuadrupedBackend(QuadrupedBackend):
     """The LittleDog-like robot simulated in PyBullet on a terrain (thesis §1.2.2).
@@ -520,6 +569,10 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         self._sin_limit = math.sin(min(limit, 0.5 * math.pi))
         self._limits = params.torque_limits()
         self._limits_list = self._limits.tolist()
+        noises = ((cfg.position_noise_std_m, 3), (cfg.orientation_noise_std_rad, 3), (cfg.joint_angle_noise_std_rad, NUM_JOINTS),
+                  (cfg.joint_rate_noise_std_rad_s, NUM_JOINTS))
+        scales = [np.full(n, float(std)) for std, n in noises if std > 0.0]
+        self._noise_scales = np.concatenate(scales) if scales else None  # per-draw std of the measurement noise
         self._seed_streams(cfg.seed)
         self._tmp_dir = None
         self._urdf_path = URDF_PATH
@@ -856,13 +909,15 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         cfg = self.config
         if cfg.slip_rate_per_s <= 0.0:
             return
-        start = self._rng.random(4) < cfg.slip_rate_per_s * self.command_period_s
+        start = (self._rng.random(4) < cfg.slip_rate_per_s * self.command_period_s).tolist()
         t = self._time_s
+        until, was = self._slip_until_s.tolist(), self._slipping.tolist()
         for i in range(4):
-            if start[i] and not self._slipping[i]:
-                self._slip_until_s[i] = t + cfg.slip_duration_s
-            slipping = t < self._slip_until_s[i] - 1e-12
-            if slipping != self._slipping[i]:
+            if start[i] and not was[i]:
+                until[i] = t + cfg.slip_duration_s
+                self._slip_until_s[i] = until[i]
+            slipping = t < until[i] - 1e-12
+            if slipping != was[i]:
                 self._slipping[i] = slipping
                 self._apply_friction(i)
 
@@ -929,14 +984,21 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         return False
 
     def _update_patch_friction(self, forward_kinematics: bool = False) -> None:
-        """Which foot centres (x-y) lie in a patch now; change the frictions that changed."""
+        """Which foot centres (x-y) lie in a patch now (:meth:`_inside_patch`, inlined: every PD
+        tick); change the frictions that changed."""
         links = p.getLinkStates(self._robot, self._feet, computeForwardKinematics=int(forward_kinematics),
                                 physicsClientId=self._client)
+        grid, cell, in_patch = self._patch_grid, self._patch_cell, self._in_patch
         for i, link in enumerate(links):
             x, y, _ = link[4]
-            inside = self._inside_patch(x, y)
-            if inside != self._in_patch[i]:
-                self._in_patch[i] = inside
+            inside = False
+            for cx, cy, r2 in grid.get((math.floor(x / cell), math.floor(y / cell)), ()):
+                dx, dy = x - cx, y - cy
+                if dx * dx + dy * dy <= r2:
+                    inside = True
+                    break
+            if inside != in_patch[i]:
+                in_patch[i] = inside
                 self._apply_friction(i)
 
     def _placed_command(self, q_des: np.ndarray) -> np.ndarray:
@@ -944,7 +1006,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         (draw a new offset there), then move each leg's commanded foot position by its offset."""
         cfg = self.config
         truth = self._state.truth if self._state.truth is not None else self._state
-        contacts = truth.foot_contacts
+        contacts = truth.foot_contacts.tolist()
         release = cfg.foot_placement_release_s
         for i in range(4):
             if contacts[i]:
@@ -970,27 +1032,16 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
                         self._placement_offsets[i] *= left / max(left + self.command_period_s / release, 1e-12)
         if not self._placement_offsets.any():
             return q_des
-        from stack.dog.kinematics import UnreachableError, foot_positions_in_body, solve_leg_ik
+        from stack.dog.kinematics import _fk_constant_array, _fk_feet_kernel, _ik_legs_near_kernel, _scalar_constant_array
 
         q = np.array(q_des, dtype=np.float64)
+        feet = np.empty((4, 3))
+        _fk_feet_kernel(_fk_constant_array(self.params), q, feet)  # foot_positions_in_body(q)
         # the world offsets (dx, dy, 0) in the body frame: R^T d, one row per leg
-        targets = foot_positions_in_body(q, self.params) + self._placement_offsets @ truth.body_rotation[:2, :]
-        for i in range(4):
-            if not self._placement_offsets[i].any():
-                continue
-            leg_q = q[3 * i:3 * i + 3]
-            target = targets[i]
-            try:
-                placed = solve_leg_ik(i, target, self.params)
-            except UnreachableError:
-                self._placement_skipped += 1
-                continue
-            a, b, c = placed.tolist()
-            x, y, z = leg_q.tolist()
-            if max(abs(a - x), abs(b - y), abs(c - z)) > _PLACEMENT_MAX_JOINT_CHANGE_RAD:  # another IK branch
-                self._placement_skipped += 1
-                continue
-            q[3 * i:3 * i + 3] = placed
+        targets = feet + self._placement_offsets @ truth.body_rotation[:2, :]
+        offset = (self._placement_offsets != 0.0).any(axis=1)
+        self._placement_skipped += int(_ik_legs_near_kernel(_scalar_constant_array(self.params), targets, offset, q,
+                                                           _PLACEMENT_MAX_JOINT_CHANGE_RAD))
         return q
 
     def _measure(self) -> QuadrupedState:
@@ -1015,32 +1066,40 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         quaternion /= math.sqrt(float(quaternion @ quaternion))
         rotation = np.array(p.getMatrixFromQuaternion(orn)).reshape(3, 3)
 
-        def common() -> dict[str, Any]:
-            return dict(time_s=self._time_s, joint_torques_nm=self._last_torques.copy(),
-                        foot_contacts=np.array(touching), foot_normal_forces_n=np.array(forces),
-                        fallen=self._fallen, fall_reason=self._fall_reason)
-
+        # shared by the truth and the measured state (read-only arrays, as trusted() leaves them)
+        common = dict(time_s=self._time_s, joint_torques_nm=self._last_torques.copy(),
+                      foot_contacts=np.array(touching), foot_normal_forces_n=np.array(forces),
+                      fallen=self._fallen, fall_reason=self._fall_reason)
         truth = QuadrupedState.trusted(body_position_in_world_m=position.copy(), body_quaternion_xyzw=quaternion.copy(),
                                        body_velocity_in_world_m_s=np.array(lin),
                                        body_angular_velocity_in_world_rad_s=np.array(ang),
-                                       joint_angles_rad=q.copy(), joint_rates_rad_s=dq.copy(), **common())
+                                       joint_angles_rad=q.copy(), joint_rates_rad_s=dq.copy(), **common)
+        # one draw for every noise that is on, in the order position, orientation, joint angles,
+        # joint rates (the same numbers as one draw per noise: the stream is consumed in order)
+        noise = rng.normal(0.0, self._noise_scales) if self._noise_scales is not None else None
+        k = 0
         if cfg.position_noise_std_m > 0.0:
-            position = position + rng.normal(0.0, cfg.position_noise_std_m, 3)
+            position = position + noise[k:k + 3]
+            k += 3
         if cfg.orientation_noise_std_rad > 0.0:
-            rotation = _rotation_from_vector(rng.normal(0.0, cfg.orientation_noise_std_rad, 3)) @ rotation
-            quaternion = quaternion_xyzw_from_rotation(rotation)
+            noisy, quaternion = np.empty((3, 3)), np.empty(4)
+            _noisy_rotation_kernel(noise[k:k + 3], rotation, noisy, quaternion)
+            rotation = noisy
+            k += 3
         if cfg.joint_angle_noise_std_rad > 0.0:
-            q = q + rng.normal(0.0, cfg.joint_angle_noise_std_rad, NUM_JOINTS)
+            q = q + noise[k:k + NUM_JOINTS]
+            k += NUM_JOINTS
         if cfg.joint_rate_noise_std_rad_s > 0.0:
-            dq = dq + rng.normal(0.0, cfg.joint_rate_noise_std_rad_s, NUM_JOINTS)
+            dq = dq + noise[k:k + NUM_JOINTS]
         v, w = np.array(lin), np.array(ang)
         if cfg.twist_from_pose_differences and self._prev_measured is not None:
             t_prev, prev_position, prev_rotation = self._prev_measured
             elapsed = self._time_s - t_prev
             if elapsed > 1e-12:
                 v = (position - prev_position) / elapsed
-                w = _rotation_vector(rotation @ prev_rotation.T) / elapsed
+                w = np.empty(3)
+                _relative_rotation_vector_kernel(rotation, prev_rotation, elapsed, w)
         self._prev_measured = (self._time_s, position, rotation)
         return QuadrupedState.trusted(body_position_in_world_m=position, body_quaternion_xyzw=quaternion,
                                       body_velocity_in_world_m_s=v, body_angular_velocity_in_world_rad_s=w,
-                                      joint_angles_rad=q, joint_rates_rad_s=dq, truth=truth, **common())
+                                      joint_angles_rad=q, joint_rates_rad_s=dq, truth=truth, **common)

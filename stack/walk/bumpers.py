@@ -33,6 +33,11 @@ terrain BVH (~3 us when clear), then ``TerrainMesh.sphere_queries`` (FCL contact
 points; ~0.2 ms per sphere) for the intersecting ones; ``"grid"`` (default, for the control
 budget) -- ``grid_sphere_queries`` (numba on the same triangles, equal to the FCL answers to
 1e-16 m, ``docs/terrain.md``), bounded at zero clearance. Costs: ``docs/walk_controllers.md``.
+
+With the grid backend, a tick whose foot targets are all comfortably in reach (the common case)
+runs as one compiled kernel (:func:`_correction_kernel`, ~25 us instead of ~190 us), rounded in
+numpy's order (:mod:`stack._blas_order`) so that its answers equal the numpy path's bit for bit;
+the numpy path handles every other tick and is the reference of the tests.
 """
 
 from __future__ import annotations
@@ -42,11 +47,22 @@ import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 
+import numba as nb
 import numpy as np
 
-from stack.dog.kinematics import UnreachableError, foot_positions_in_body, joint_angles_for_feet, stance_ik
+from stack._blas_order import dot3, einsum3, gemv3
+from stack.dog.kinematics import (
+    UnreachableError,
+    _ik_leg_kernel,
+    _scalar_constant_array,
+    foot_positions_in_body,
+    joint_angles_for_feet,
+    stance_ik,
+)
 from stack.dog.model import LINK_NAMES, NUM_JOINTS, PARAMETERS, BodyPose, DogParameters, as_joint_angles
+from stack.dog.rotations_compiled import pose_rotation_kernel, quaternion_from_rotation_kernel, rotation_from_vector_kernel
 from stack.errors import InvalidInputError
+from stack.terrain.queries import _closest_points_kernel
 from stack.walk.body_controller import NOMINAL_TICK_S, check_dt, check_points, check_pose, check_stance_mask, interpolate_poses
 
 __all__ = [
@@ -406,11 +422,17 @@ class VirtualBumpers:
         self._hip_in_body = np.stack([g.position_hip_roll_in_body for g in params.legs()])
         lateral = np.array([g.position_hip_pitch_in_hip[1] for g in params.legs()])
         self._stretch_sq = lateral ** 2 + (params.upper_leg_length_m + params.lower_leg_length_m) ** 2
+        self._ik_constants = _scalar_constant_array(params)
+        self._gains: dict[float, np.ndarray] = {}  # the compiled tick's gains per tick length
+        self._leg_frames = _leg_offsets(params)
         if self.config.query == "grid":
             from stack.terrain.queries import grid_sphere_queries
 
             self._grid = grid_sphere_queries
             self.mesh = mesh
+            hm = self.heightmap
+            self._grid_args = (np.ascontiguousarray(hm.heights_m, dtype=np.float64), float(hm.resolution_m),
+                               float(hm.origin_in_world[0]), float(hm.origin_in_world[1]))
         else:
             import fcl
 
@@ -514,6 +536,16 @@ class VirtualBumpers:
         return self._solve_legs(check_points(feet_in_body, "feet_in_body", (4, 3)))
 
     def _solve_legs(self, feet_in_body: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        margin = self.config.reach_margin_m
+        anchor = self._anchor_in_body
+        q = np.empty(NUM_JOINTS)
+        if _comfortable_ik_kernel(np.ascontiguousarray(feet_in_body), anchor, self._hip_in_body, self._stretch_sq,
+                                  float(margin), self._ik_constants, q):
+            return q, feet_in_body.copy(), np.ones(4, dtype=bool)  # the common case, compiled
+        return self._solve_legs_numpy(feet_in_body)
+
+    def _solve_legs_numpy(self, feet_in_body: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`solve_legs` in numpy, every case (the reference of the compiled common case)."""
         margin = self.config.reach_margin_m
         anchor = self._anchor_in_body
         ray = feet_in_body - anchor
@@ -626,6 +658,53 @@ class VirtualBumpers:
         cfg = self.config
         blend = flight_blend_weight(flight_phase_fraction, cfg.flight_blend_start)
         dt = check_dt(dt_s)
+        if cfg.query == "grid":
+            fast = self._body_correction_compiled(target, X, stance, blend, dt)
+            if fast is not None:
+                return fast
+        return self._body_correction_numpy(target, X, stance, blend, dt)
+
+    def _body_correction_compiled(self, target: BodyPose, X: np.ndarray, stance: np.ndarray, blend: float,
+                                  dt: float) -> BumperResult | None:
+        """The tick's common case in one compiled call (:func:`_correction_kernel`); None when it
+        needs the numpy path (a foot near or beyond its reach, a centre on the surface)."""
+        cfg = self.config
+        gains = self._gains.get(dt)
+        if gains is None:
+            scale = dt / NOMINAL_TICK_S
+            gains = np.array((cfg.stiffness_n_per_m, cfg.position_gain_m_per_n * scale, cfg.rotation_gain_rad_per_n_m * scale,
+                              cfg.max_step_z_m * scale, cfg.max_step_rotation_rad * scale, cfg.max_offset_z_m,
+                              cfg.max_rotation_rad, math.exp(-dt / cfg.release_time_s)))
+            self._gains[dt] = gains
+        n = self.radii_m.shape[0]
+        feet_b, q = np.empty((4, 3)), np.empty(NUM_JOINTS)
+        centers, depth, normal, forces = np.empty((n, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, 3))
+        force, torque, state = np.empty(3), np.empty(3), np.empty(4)
+        p_o, R_o, feet_out, quat_o, R_pose = np.empty(3), np.empty((3, 3)), np.empty((4, 3)), np.empty(4), np.empty((3, 3))
+        hip, pitch, knee, foot = self._leg_frames
+        H, res, ox, oy = self._grid_args
+        status = _correction_kernel(
+            target.position_in_world, target.rotation, np.ascontiguousarray(X), stance, float(blend), float(self._z_m),
+            self._rotvec, self._anchor_in_body, self._hip_in_body, self._stretch_sq, float(cfg.reach_margin_m),
+            self._ik_constants, hip, pitch, knee, foot, self._link_index, self._offsets, self.radii_m,
+            H, res, ox, oy, gains, feet_b, q, centers, depth, normal, forces, force, torque, state, p_o, R_o, feet_out,
+            quat_o, R_pose)
+        if status != FAST_OK:
+            return None
+        self._z_m = float(state[0])
+        self._rotvec = state[1:].copy()
+        # BodyPose.from_rotation(p_o, R_o), its quaternion and rotation computed in the kernel
+        corrected = target if self._z_m == 0.0 and not self._rotvec.any() else BodyPose._trusted(p_o, quat_o, R_pose)
+        contact = BumperContact(centers_in_world=centers, penetration_m=depth, normal_in_world=normal,
+                                sphere_forces_in_world_n=forces, force_in_world_n=force.copy(), torque_in_world_nm=torque.copy())
+        return BumperResult(body_target=corrected, feet_in_body=feet_out, reachable=np.ones(4, dtype=bool), contact=contact,
+                            reach_forces_in_world_n=np.zeros((4, 3)), force_in_world_n=force, torque_in_world_nm=torque,
+                            correction_z_m=self._z_m, correction_rotation_in_world_rad=self._rotvec.copy())
+
+    def _body_correction_numpy(self, target: BodyPose, X: np.ndarray, stance: np.ndarray, blend: float,
+                               dt: float) -> BumperResult:
+        """The tick in numpy, every case (the reference of the compiled path)."""
+        cfg = self.config
         scale = dt / NOMINAL_TICK_S
 
         p_t, R_t = target.position_in_world, target.rotation
@@ -668,3 +747,197 @@ def _clip_norm(v: np.ndarray, limit: float) -> None:
     n = math.sqrt(float(v @ v))
     if n > limit:
         v *= limit / n
+
+
+# --------------------------------------------------------------------------- compiled tick
+# The common case of a control tick in scalar arithmetic, compiled (numba): every foot target
+# comfortably inside its leg's reach and solved by the closed-form IK, no sphere centre exactly
+# on the surface. The same operations as the numpy path (``VirtualBumpers._body_correction_numpy``,
+# the reference), rounded in numpy's order (:mod:`stack._blas_order`): bit-identical here (tests);
+# any other case falls back to the numpy path.
+FAST_OK = 0  # the compiled tick's answer is complete
+FAST_FALLBACK = 1  # a foot near or beyond its reach, a joint limit, or a degenerate normal: use numpy
+
+
+@nb.njit(cache=True)
+def _pose_kernel(p_t, R_t, z_m, rotvec, weight, p, R):  # pragma: no cover - compiled
+    """``VirtualBumpers._pose``: ``p = p_t + (0, 0, weight z)``, ``R = rot(weight rotvec) R_t``."""
+    Rw = np.empty((3, 3))
+    rotation_from_vector_kernel(weight * rotvec[0], weight * rotvec[1], weight * rotvec[2], Rw)
+    p[0], p[1], p[2] = p_t[0], p_t[1], p_t[2] + weight * z_m
+    for i in range(3):
+        for j in range(3):
+            R[i, j] = dot3(Rw[i, 0], Rw[i, 1], Rw[i, 2], R_t[0, j], R_t[1, j], R_t[2, j])
+
+
+@nb.njit(cache=True)
+def _feet_in_body_kernel(p_t, R_t, z_m, rotvec, p, R, X, stance, blend, out):  # pragma: no cover - compiled
+    """``VirtualBumpers._feet_in_body``: stance feet ``(X - p) @ R``, the others at the blended pose."""
+    pb = np.empty(3)
+    Rb = np.empty((3, 3))
+    blended = False
+    for i in range(4):
+        if stance[i]:
+            P, M = p, R
+        else:
+            if not blended:
+                _pose_kernel(p_t, R_t, z_m, rotvec, blend, pb, Rb)
+                blended = True
+            P, M = pb, Rb
+        dx, dy, dz = X[i, 0] - P[0], X[i, 1] - P[1], X[i, 2] - P[2]
+        for j in range(3):
+            out[i, j] = dot3(dx, dy, dz, M[0, j], M[1, j], M[2, j])
+
+
+@nb.njit(cache=True)
+def _comfortable_ik_kernel(feet, anchor, hip, stretch_sq, margin, C, q):  # pragma: no cover - compiled
+    """:meth:`VirtualBumpers.solve_legs`'s common case: every target at least ``margin`` inside the
+    stretched leg along the ray from its anchor, and solved by the closed-form IK. Fills
+    ``q (12,)``; False (q unusable) otherwise."""
+    for i in range(4):
+        rx, ry, rz = feet[i, 0] - anchor[i, 0], feet[i, 1] - anchor[i, 1], feet[i, 2] - anchor[i, 2]
+        length = math.sqrt(einsum3(rx, ry, rz, rx, ry, rz))
+        if length > 1e-12:
+            ux, uy, uz = rx / length, ry / length, rz / length
+        else:
+            ux, uy, uz = 0.0, 0.0, 0.0
+        vx, vy, vz = anchor[i, 0] - hip[i, 0], anchor[i, 1] - hip[i, 1], anchor[i, 2] - hip[i, 2]
+        vu = einsum3(vx, vy, vz, ux, uy, uz)
+        c = einsum3(vx, vy, vz, vx, vy, vz) - stretch_sq[i]
+        edge = -vu + math.sqrt(max(vu * vu - c, 0.0))
+        if not edge >= length + margin:
+            return False
+    for i in range(4):
+        q0, q1, q2, reason = _ik_leg_kernel(C[i], feet[i, 0], feet[i, 1], feet[i, 2])
+        if reason != 0:
+            return False
+        q[3 * i], q[3 * i + 1], q[3 * i + 2] = q0, q1, q2
+    return True
+
+
+@nb.njit(cache=True)
+def _sphere_centers_kernel(q, hip, pitch, knee, foot, link_index, offsets, p, R, centers):  # pragma: no cover - compiled
+    """``VirtualBumpers._centers``: bumper centres in the world from the closed-form link frames
+    (:func:`link_frames_in_body`) at joint angles ``q (12,)`` and the body at ``(p, R)``."""
+    pos = np.zeros((17, 3))
+    rot = np.zeros((17, 3, 3))
+    for k in range(3):
+        rot[0, k, k] = 1.0
+    rx = np.empty((3, 3))
+    ry1 = np.empty((3, 3))
+    ry2 = np.empty((3, 3))
+    ru = np.empty((3, 3))
+    rl = np.empty((3, 3))
+    for i in range(4):
+        c0, s0 = math.cos(q[3 * i]), math.sin(q[3 * i])
+        c1, s1 = math.cos(q[3 * i + 1]), math.sin(q[3 * i + 1])
+        c2, s2 = math.cos(q[3 * i + 2]), math.sin(q[3 * i + 2])
+        rx[0, 0], rx[0, 1], rx[0, 2] = 1.0, 0.0, 0.0
+        rx[1, 0], rx[1, 1], rx[1, 2] = 0.0, c0, -s0
+        rx[2, 0], rx[2, 1], rx[2, 2] = 0.0, s0, c0
+        for m, c, s in ((ry1, c1, s1), (ry2, c2, s2)):
+            m[0, 0], m[0, 1], m[0, 2] = c, 0.0, s
+            m[1, 0], m[1, 1], m[1, 2] = 0.0, 1.0, 0.0
+            m[2, 0], m[2, 1], m[2, 2] = -s, 0.0, c
+        for a in range(3):
+            for b in range(3):
+                ru[a, b] = dot3(rx[a, 0], rx[a, 1], rx[a, 2], ry1[0, b], ry1[1, b], ry1[2, b])
+        for a in range(3):
+            for b in range(3):
+                rl[a, b] = dot3(ru[a, 0], ru[a, 1], ru[a, 2], ry2[0, b], ry2[1, b], ry2[2, b])
+        h, u, lo, f = 1 + 4 * i, 2 + 4 * i, 3 + 4 * i, 4 + 4 * i
+        for a in range(3):
+            pos[h, a] = hip[i, a]
+            pos[u, a] = hip[i, a] + gemv3(rx[a, 0], rx[a, 1], rx[a, 2], pitch[i, 0], pitch[i, 1], pitch[i, 2])
+        for a in range(3):
+            pos[lo, a] = pos[u, a] + gemv3(ru[a, 0], ru[a, 1], ru[a, 2], knee[i, 0], knee[i, 1], knee[i, 2])
+        for a in range(3):
+            pos[f, a] = pos[lo, a] + gemv3(rl[a, 0], rl[a, 1], rl[a, 2], foot[i, 0], foot[i, 1], foot[i, 2])
+        for a in range(3):
+            for b in range(3):
+                rot[h, a, b] = rx[a, b]
+                rot[u, a, b] = ru[a, b]
+                rot[lo, a, b] = rl[a, b]
+                rot[f, a, b] = rl[a, b]
+    for s in range(link_index.shape[0]):
+        L = link_index[s]
+        o0, o1, o2 = offsets[s, 0], offsets[s, 1], offsets[s, 2]
+        b0 = pos[L, 0] + gemv3(rot[L, 0, 0], rot[L, 0, 1], rot[L, 0, 2], o0, o1, o2)
+        b1 = pos[L, 1] + gemv3(rot[L, 1, 0], rot[L, 1, 1], rot[L, 1, 2], o0, o1, o2)
+        b2 = pos[L, 2] + gemv3(rot[L, 2, 0], rot[L, 2, 1], rot[L, 2, 2], o0, o1, o2)
+        for a in range(3):
+            centers[s, a] = dot3(b0, b1, b2, R[a, 0], R[a, 1], R[a, 2]) + p[a]
+
+
+@nb.njit(cache=True)
+def _correction_kernel(p_t, R_t, X, stance, blend, z_m, rotvec,
+                       anchor, hip_in_body, stretch_sq, margin, C,
+                       hip, pitch, knee, foot, link_index, offsets, radii,
+                       H, res, ox, oy, gains,
+                       feet_b, q, centers, depth, normal, forces, force, torque,
+                       new_state, p_o, R_o, feet_out, quat_o, R_pose):  # pragma: no cover - compiled
+    """One tick of :meth:`VirtualBumpers.body_correction` in its common case (no reach force).
+
+    ``gains``: ``(stiffness, position gain * scale, rotation gain * scale, max step z, max step
+    rotation, max offset z, max rotation, decay)``. Fills the output arrays (``new_state`` =
+    ``(z, rotvec)`` after the tick; ``quat_o``, ``R_pose``: the corrected pose's quaternion and
+    rotation as ``BodyPose.from_rotation(p_o, R_o)`` stores them) and returns :data:`FAST_OK`, or
+    :data:`FAST_FALLBACK` with nothing of the controller's state touched."""
+    p = np.empty(3)
+    R = np.empty((3, 3))
+    _pose_kernel(p_t, R_t, z_m, rotvec, 1.0, p, R)
+    _feet_in_body_kernel(p_t, R_t, z_m, rotvec, p, R, X, stance, blend, feet_b)
+    if not _comfortable_ik_kernel(feet_b, anchor, hip_in_body, stretch_sq, margin, C, q):
+        return FAST_FALLBACK
+    _sphere_centers_kernel(q, hip, pitch, knee, foot, link_index, offsets, p, R, centers)
+    points, inside = _closest_points_kernel(H, res, ox, oy, centers, radii, 0.0)
+    stiffness = gains[0]
+    for s in range(centers.shape[0]):
+        dx, dy, dz = centers[s, 0] - points[s, 0], centers[s, 1] - points[s, 1], centers[s, 2] - points[s, 2]
+        gap = math.sqrt(einsum3(dx, dy, dz, dx, dy, dz))
+        d, nx_, ny_, nz_ = 0.0, 0.0, 0.0, 0.0
+        if math.isfinite(gap):
+            if not gap > 1e-12:
+                return FAST_FALLBACK  # centre on the surface: the numpy path takes the surface normal
+            distance = (-gap if inside[s] else gap) - radii[s]
+            pen = max(0.0, -distance)
+            if pen > 0.0:
+                d = pen
+                if inside[s]:
+                    dx, dy, dz = -dx, -dy, -dz
+                nx_, ny_, nz_ = dx / gap, dy / gap, dz / gap
+        depth[s] = d
+        normal[s, 0], normal[s, 1], normal[s, 2] = nx_, ny_, nz_
+        k = stiffness * d
+        forces[s, 0], forces[s, 1], forces[s, 2] = k * nx_, k * ny_, k * nz_
+    # sums over the spheres in row order (numpy's sum(axis=0)), torque about the origin
+    for s in range(centers.shape[0]):
+        ax, ay, az = centers[s, 0] - p[0], centers[s, 1] - p[1], centers[s, 2] - p[2]
+        gx, gy, gz = forces[s, 0], forces[s, 1], forces[s, 2]
+        tx, ty, tz = ay * gz - az * gy, az * gx - ax * gz, ax * gy - ay * gx
+        if s == 0:
+            force[0], force[1], force[2] = gx, gy, gz
+            torque[0], torque[1], torque[2] = tx, ty, tz
+        else:
+            force[0], force[1], force[2] = force[0] + gx, force[1] + gy, force[2] + gz
+            torque[0], torque[1], torque[2] = torque[0] + tx, torque[1] + ty, torque[2] + tz
+    pos_gain, rot_gain, step_z, step_rot, max_z, max_rot, decay = gains[1], gains[2], gains[3], gains[4], gains[5], gains[6], gains[7]
+    dz = min(step_z, max(-step_z, pos_gain * force[2]))
+    ax, ay, az = rot_gain * torque[0], rot_gain * torque[1], rot_gain * torque[2]
+    n = math.sqrt(dot3(ax, ay, az, ax, ay, az))
+    if n > step_rot:
+        f = step_rot / n
+        ax, ay, az = ax * f, ay * f, az * f
+    z_new = min(max_z, max(-max_z, decay * z_m + dz))
+    wx, wy, wz = decay * rotvec[0] + ax, decay * rotvec[1] + ay, decay * rotvec[2] + az
+    n = math.sqrt(dot3(wx, wy, wz, wx, wy, wz))
+    if n > max_rot:
+        f = max_rot / n
+        wx, wy, wz = wx * f, wy * f, wz * f
+    new_state[0], new_state[1], new_state[2], new_state[3] = z_new, wx, wy, wz
+    w = new_state[1:]
+    _pose_kernel(p_t, R_t, z_new, w, 1.0, p_o, R_o)
+    _feet_in_body_kernel(p_t, R_t, z_new, w, p_o, R_o, X, stance, blend, feet_out)
+    quaternion_from_rotation_kernel(R_o, quat_o)
+    pose_rotation_kernel(quat_o, R_pose)
+    return FAST_OK
