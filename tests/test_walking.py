@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from stack.cli.main import main
+from stack.errors import InvalidInputError
 
 
 def run(capsys, *argv: str) -> tuple[int, str, str]:
@@ -151,3 +152,40 @@ def test_a_start_stance_inside_the_monitor_but_outside_the_planning_margins_stil
         assert not plan_footsteps(strict, stance, GAIT_ORDER[0], cfg.planner).found
         result = cross_terrain(backend, surface, (1.0, 0.3), config=cfg)
     assert result.status == "time_limit" and result.planner_invocations == 1 and result.steps >= 1
+
+
+def test_a_stance_with_every_in_circle_below_the_rule_steps_out_under_the_recovery_rule():
+    """``CrossingConfig.recovery_incircle_radius_m``: from a stance whose four support triangles
+    all have in-circles below 4 cm no step can pass the monitor's rule, so neither search finds a
+    plan ("no_plan" at the start, "stuck" later). With the recovery rule (3 cm) the same
+    invocation finds a plan, the monitor lets its first ``recovery_steps`` steps through under
+    the relaxed rule, and then the robot replans with the ordinary rules ("recovery_end")."""
+    from stack.dog.pybullet_backend import PyBulletBackendConfig, PyBulletQuadrupedBackend, standing_start
+    from stack.dog.backend import JointCommand
+    from stack.terrain.registry import load_registered_heightmap
+    from stack.walk.crossing import CrossingConfig, cross_terrain
+    from stack.walk.executor import measured_stance
+    from stack.walk.stance import incircle_radius, support_legs
+
+    hm = load_registered_heightmap("flat")
+    results = {}
+    for name, cfg in (("plain", CrossingConfig(max_sim_time_s=4.0, recovery_incircle_radius_m=None)),
+                      ("recovery", CrossingConfig(max_sim_time_s=4.0, recovery_incircle_radius_m=0.03, recovery_steps=1))):
+        with PyBulletQuadrupedBackend(hm, PyBulletBackendConfig(seed=0)) as backend:
+            surface = backend.terrain_heightmap
+            body, q = standing_start(surface, xy_in_world=(0.3, 0.3), yaw_rad=0.0, params=backend.params, half_width_m=0.065)
+            backend.reset(body=body, joint_angles_rad=q)
+            for _ in range(30):
+                state = backend.step(JointCommand.hold(q))
+            stance = measured_stance(state)
+            radii = [float(incircle_radius(stance[list(support_legs(i))])) for i in range(4)]
+            assert 0.03 < min(radii) and max(radii) < cfg.safety.min_incircle_radius_m, radii
+            results[name] = cross_terrain(backend, surface, (1.0, 0.3), config=cfg)
+    assert results["plain"].status == "no_plan" and results["plain"].steps == 0
+    r = results["recovery"]
+    assert r.steps >= 3 and r.status in ("time_limit", "reached"), r.status
+    assert r.replans[:2] == ["start", "recovery_end"], r.replans
+    with pytest.raises(InvalidInputError, match="recovery_incircle_radius_m"):
+        CrossingConfig(recovery_incircle_radius_m=0.0)
+    with pytest.raises(InvalidInputError, match="recovery_steps"):
+        CrossingConfig(recovery_steps=0)

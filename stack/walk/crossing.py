@@ -126,6 +126,16 @@ class CrossingConfig:
             the lateral footprint cost, weight 2 ran into the 2 s limit from every modular-rocks
             start; weight 3 plans them in 0.3-1.1 s).
         executor: step execution and controllers.
+        recovery_incircle_radius_m: *our addition*: when neither the planning rules nor the
+            monitor's find a plan from the measured stance (after a caught tip or a slip the feet
+            can stand so that every support triangle's in-circle is already below 4 cm: no step
+            can pass the rule), the same invocation searches once more with the monitor's rules
+            but in-circles of at least this [m], and the monitor applies the same relaxed rule to
+            that plan's first ``recovery_steps`` steps, after which the robot replans with the
+            ordinary rules (reason ``"recovery_end"``); 0.03. ``None``: off (the crossing ends
+            ``"stuck"``). Rocks crossings with the disturbances, 5 starts x 10 seeds per terrain:
+            stuck 11 -> 2 of 100, reached 46 -> 52 (``docs/walking.md``).
+        recovery_steps: how many steps of a recovery plan are taken before the replan; 2.
     """
 
     goal_radius_m: float = 0.05
@@ -141,6 +151,8 @@ class CrossingConfig:
     footholds: FootholdConfig = field(default_factory=FootholdConfig)
     planner: FootstepPlannerConfig = field(default_factory=lambda: FootstepPlannerConfig(weight=3.0, time_limit_s=5.0))
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
+    recovery_incircle_radius_m: float | None = 0.03
+    recovery_steps: int = 2
 
     def __post_init__(self) -> None:
         for name in ("goal_radius_m", "max_sim_time_s"):
@@ -153,6 +165,12 @@ class CrossingConfig:
         n = self.max_planner_invocations
         if isinstance(n, bool) or not isinstance(n, int) or n < 1:
             raise InvalidInputError("max_planner_invocations", "must be an integer >= 1", n)
+        r = self.recovery_incircle_radius_m
+        if r is not None and (isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) or r <= 0):
+            raise InvalidInputError("recovery_incircle_radius_m", "must be a positive number [m] or None", r)
+        k = self.recovery_steps
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise InvalidInputError("recovery_steps", "must be an integer >= 1", k)
 
 
 @dataclass
@@ -239,6 +257,14 @@ def cross_terrain(
     monitor = LittleDogFootstepModel(heightmap, goal, goal_radius_m=config.goal_radius_m,
                                      config=replace(config.footholds, safety=config.safety, reach_margin_m=0.0),
                                      params=params)
+    recovery_safety = None
+    recovery_model = None
+    if config.recovery_incircle_radius_m is not None:
+        recovery_safety = replace(config.safety, min_incircle_radius_m=float(config.recovery_incircle_radius_m))
+        recovery_model = LittleDogFootstepModel(heightmap, goal, goal_radius_m=config.goal_radius_m,
+                                                config=replace(config.footholds, safety=recovery_safety, reach_margin_m=0.0),
+                                                params=params)
+    recovery_left = 0  # steps of a recovery plan still to take under the relaxed in-circle rule
     executor = StepExecutor(backend, heightmap, config=config.executor, recorder=recorder)
     state = backend.state()
     start_xy = state.body.position_in_world[:2].copy()
@@ -268,12 +294,13 @@ def cross_terrain(
             status = "time_limit"
             break
         stance = measured_stance(state, params)
-        step = source.next_step(stance, expected_leg)
+        step = source.next_step(stance, expected_leg) if pending_reason != "recovery_end" else None
         traj = None
         if step is None:
             reason = pending_reason
         else:
-            reason, traj = _unsafe_reason(stance, step, config, monitor, executor)
+            reason, traj = _unsafe_reason(stance, step, config, monitor, executor,
+                                          safety=recovery_safety if recovery_left > 0 else None)
         if step is None or reason:
             if reason and step is not None:
                 source.rejected(step)
@@ -297,6 +324,13 @@ def cross_terrain(
                 # same invocation searches again with the monitor's rules, so the robot can step
                 # out of it (both searches count in the planning time)
                 plan = plan_footsteps(monitor, stance, firsts, config.planner)
+            recovery_left = 0
+            if not plan.found and recovery_model is not None:
+                # every support triangle may already break the in-circle rule: step out of it
+                # under a relaxed rule, then plan again with the ordinary ones
+                plan = plan_footsteps(recovery_model, stance, firsts, config.planner)
+                if plan.found:
+                    recovery_left = config.recovery_steps
             dt_plan = time.perf_counter() - p0
             planning_time += dt_plan
             planning_wall += dt_plan
@@ -327,6 +361,10 @@ def cross_terrain(
         if o.outcome == OUTCOME_FALL:
             status = "fall"
             break
+        if recovery_left > 0:
+            recovery_left -= 1
+            if recovery_left == 0:
+                pending_reason = "recovery_end"
         if o.outcome != OUTCOME_DONE:
             pending_reason = o.outcome
             source.rejected(step)
@@ -348,11 +386,12 @@ def cross_terrain(
 
 
 def _unsafe_reason(stance: np.ndarray, step: PlannedStep, config: CrossingConfig, model: Any,
-                   executor: StepExecutor) -> tuple[str, Any]:
+                   executor: StepExecutor, *, safety: SafetyConfig | None = None) -> tuple[str, Any]:
     """``("", trajectory)`` if the safety monitor passes ``step`` from the measured stance, else
     ``(rule broken, None)``. Reachability is tested on the step trajectory the executor would run
-    (every leg's IK along it), not on nominal poses."""
-    verdict = check_step(stance, step.leg, step.target, config.safety)
+    (every leg's IK along it), not on nominal poses. ``safety``: the rules (default
+    ``config.safety``; a recovery plan's relaxed in-circle)."""
+    verdict = check_step(stance, step.leg, step.target, config.safety if safety is None else safety)
     if not verdict.safe:
         return verdict.reason, None
     if config.dead_end_check:
