@@ -128,6 +128,12 @@ def test_state_validation_and_trusted_construction():
     assert t.fall_reason == "" and t.truth is None and not t.joint_angles_rad.flags.writeable
     with pytest.raises(TypeError):
         QuadrupedState.trusted(**base, colour="red")
+    full = QuadrupedState(**{**base, "body_quaternion_xyzw": np.array([0, 0, 0, 1.0]), "foot_contacts": np.ones(4, dtype=bool)})
+    fast = QuadrupedState.trusted(**{**base, "body_quaternion_xyzw": np.array([0, 0, 0, 1.0]), "foot_contacts": np.ones(4, dtype=bool)})
+    for f in dataclasses.fields(QuadrupedState):  # the same fields, the same values
+        a, b = getattr(full, f.name), getattr(fast, f.name)
+        assert (np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b), f.name
+    assert list(vars(fast)) == [f.name for f in dataclasses.fields(QuadrupedState)]
 
 
 # ----------------------------------------------------------------------------- PyBullet: PD

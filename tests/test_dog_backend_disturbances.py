@@ -346,3 +346,15 @@ def test_placement_release_must_be_none_or_non_negative():
     with pytest.raises(InvalidInputError, match="foot_placement_release_s"):
         PyBulletBackendConfig(foot_placement_release_s=-0.1)
     assert walking_disturbances(seed=0).foot_placement_release_s is None  # the experiments hold the offset
+
+
+def test_measurement_noise_draw_equals_generator_normal():
+    """The backend draws its measurement noise as ``0 + scales * standard_normal(n)``: the same
+    numbers as ``Generator.normal(0, scales)`` and the same stream afterwards (numpy's
+    ``random_normal`` is ``loc + scale * standard_normal``, element by element in order)."""
+    scales = np.array([0.001] * 3 + [0.005] * 3 + [0.001] * 12)
+    for seed in range(20):
+        a, b = np.random.default_rng(seed), np.random.default_rng(seed)
+        for _ in range(200):
+            assert a.normal(0.0, scales).tobytes() == (0.0 + scales * b.standard_normal(scales.shape[0])).tobytes()
+        assert a.random(8).tobytes() == b.random(8).tobytes()

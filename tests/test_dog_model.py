@@ -450,3 +450,28 @@ def test_compiled_rotation_helpers_equal_the_numpy_ones():
         trusted = BodyPose._trusted(np.zeros(3), stored, Rp)
         check(trusted.as_array(), pose.as_array())
         assert not trusted.rotation.flags.writeable
+
+
+def test_exact_pose_equals_the_constructor():
+    """``BodyPose._exact`` (one compiled call) stores what ``BodyPose(...)`` stores, bit for bit
+    where numpy rounds in ``stack._blas_order``'s orders, and rejects what it rejects."""
+    from stack._blas_order import numpy_orders_match
+
+    check = np.testing.assert_array_equal if numpy_orders_match() else (lambda a, b: np.testing.assert_allclose(a, b, atol=1e-14))
+    rng = np.random.default_rng(7)
+    for k in range(2000):
+        p = rng.normal(size=3) * [1e-3, 1.0, 30.0][k % 3]
+        q = rng.normal(size=4) * 10.0 ** rng.uniform(-4, 4)
+        a, b = BodyPose(position_in_world=p, quaternion_xyzw=q), BodyPose._exact(p, q)
+        check(b.position_in_world, a.position_in_world)
+        check(b.quaternion_xyzw, a.quaternion_xyzw)
+        check(b.rotation, a.rotation)
+        assert b.position_in_world is not p and not b.rotation.flags.writeable and not b.quaternion_xyzw.flags.writeable
+    for p, q in ((np.array([np.nan, 0.0, 0.0]), np.array([0.0, 0.0, 0.0, 1.0])),
+                 (np.zeros(3), np.zeros(4)), (np.zeros(3), np.array([np.inf, 0.0, 0.0, 1.0])),
+                 (np.zeros(2), np.array([0.0, 0.0, 0.0, 1.0]))):
+        with pytest.raises(InvalidInputError):
+            BodyPose._exact(p, q)
+    # other inputs go through the constructor
+    pose = BodyPose._exact([1.0, 2.0, 3.0], (0.0, 0.0, 0.0, 2.0))
+    np.testing.assert_array_equal(pose.quaternion_xyzw, [0.0, 0.0, 0.0, 1.0])

@@ -78,7 +78,7 @@ def _vector(value: Any, name: str, n: int = NUM_JOINTS) -> np.ndarray:
     a = np.array(value, dtype=np.float64)
     if a.shape != (n,):
         raise InvalidInputError(name, f"must have shape ({n},)", a.shape)
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         raise InvalidInputError(name, "must be finite", a.tolist())
     a.setflags(write=False)
     return a
@@ -262,14 +262,14 @@ class QuadrupedState:
         bool) arrays of the right shapes and a unit quaternion: skips ~30 us of checks per state.
         The arrays are made read-only (not copied: do not reuse them)."""
         state = object.__new__(cls)
-        setattr_ = object.__setattr__
-        for name, default in _STATE_FIELDS:
-            value = values.pop(name, default)
+        fields_ = dict(_STATE_DEFAULTS)
+        fields_.update(values)
+        if len(fields_) != len(_STATE_DEFAULTS):
+            raise TypeError(f"unknown QuadrupedState fields: {sorted(set(values) - set(_STATE_DEFAULTS))}")
+        for value in values.values():
             if isinstance(value, np.ndarray):
                 value.setflags(write=False)
-            setattr_(state, name, value)
-        if values:
-            raise TypeError(f"unknown QuadrupedState fields: {sorted(values)}")
+        state.__dict__.update(fields_)  # what object.__setattr__ per field does (no __slots__)
         return state
 
     @property
@@ -277,7 +277,7 @@ class QuadrupedState:
         """The body pose as a :class:`~stack.dog.model.BodyPose` (built on first use)."""
         cached = self.__dict__.get("_body")
         if cached is None:
-            cached = BodyPose(position_in_world=self.body_position_in_world_m, quaternion_xyzw=self.body_quaternion_xyzw)
+            cached = BodyPose._exact(self.body_position_in_world_m, self.body_quaternion_xyzw)
             object.__setattr__(self, "_body", cached)
         return cached
 
@@ -330,6 +330,7 @@ class QuadrupedState:
 
 
 _STATE_FIELDS: tuple[tuple[str, Any], ...] = tuple((f.name, f.default) for f in fields(QuadrupedState))
+_STATE_DEFAULTS: dict[str, Any] = dict(_STATE_FIELDS)
 
 
 # --------------------------------------------------------------------------- interface

@@ -319,7 +319,7 @@ def as_joint_angles(joint_angles: Any, field_name: str = "joint_angles") -> np.n
     q = np.asarray(joint_angles, dtype=np.float64)
     if q.ndim < 1 or q.shape[-1] != NUM_JOINTS:
         raise InvalidInputError(field_name, f"must have shape (..., {NUM_JOINTS})", q.shape)
-    if not np.all(np.isfinite(q)):
+    if not np.isfinite(q).all():
         raise InvalidInputError(field_name, "must be finite", None)
     return q
 
@@ -385,7 +385,7 @@ def slerp_quaternion_xyzw(q0: Any, q1: Any, fraction: float) -> np.ndarray:
 def quaternion_xyzw_from_rotation(rotation: Any) -> np.ndarray:
     """The unit quaternion ``(4,)`` (x, y, z, w; w >= 0) of a rotation matrix."""
     R = np.asarray(rotation, dtype=np.float64)
-    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+    if R.shape != (3, 3) or not np.isfinite(R).all():
         raise InvalidInputError("rotation", "must be a finite 3x3 matrix", R.shape)
     t = np.trace(R)
     if t > 0:
@@ -405,6 +405,9 @@ def quaternion_xyzw_from_rotation(rotation: Any) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- poses
+_pose_kernel: Any = None  # stack.dog.rotations_compiled.pose_kernel, imported on first use (numba)
+
+
 def _readonly(a: np.ndarray) -> np.ndarray:
     a = np.array(a, dtype=np.float64)
     a.setflags(write=False)
@@ -452,6 +455,24 @@ class BodyPose:
             a.setflags(write=False)
             object.__setattr__(pose, name, a)
         return pose
+
+    @classmethod
+    def _exact(cls, position_in_world: np.ndarray, quaternion_xyzw: np.ndarray) -> "BodyPose":
+        """Internal, for the control loop: ``BodyPose(position_in_world=..., quaternion_xyzw=...)``
+        bit for bit (the same checks and errors, the same stored arrays) in one compiled call
+        (:func:`stack.dog.rotations_compiled.pose_kernel`) when both are float64 arrays of shapes
+        ``(3,)`` and ``(4,)``; any other input, or one the checks reject, goes through the
+        constructor."""
+        if (type(position_in_world) is np.ndarray and type(quaternion_xyzw) is np.ndarray
+                and position_in_world.shape == (3,) and quaternion_xyzw.shape == (4,)
+                and position_in_world.dtype == np.float64 and quaternion_xyzw.dtype == np.float64):
+            global _pose_kernel
+            if _pose_kernel is None:
+                from stack.dog.rotations_compiled import pose_kernel as _pose_kernel
+            p, q, R = np.empty(3), np.empty(4), np.empty((3, 3))
+            if _pose_kernel(position_in_world, quaternion_xyzw, p, q, R):
+                return cls._trusted(p, q, R)
+        return cls(position_in_world=position_in_world, quaternion_xyzw=quaternion_xyzw)
 
     @classmethod
     def identity(cls) -> "BodyPose":

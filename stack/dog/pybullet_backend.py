@@ -1075,8 +1075,11 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
                                        body_angular_velocity_in_world_rad_s=np.array(ang),
                                        joint_angles_rad=q.copy(), joint_rates_rad_s=dq.copy(), **common)
         # one draw for every noise that is on, in the order position, orientation, joint angles,
-        # joint rates (the same numbers as one draw per noise: the stream is consumed in order)
-        noise = rng.normal(0.0, self._noise_scales) if self._noise_scales is not None else None
+        # joint rates (the same numbers as one draw per noise: the stream is consumed in order);
+        # rng.normal(0, s) is 0 + s * standard_normal() per element (numpy's random_normal), in
+        # the same order: written so, 4x cheaper for these arrays
+        scales = self._noise_scales
+        noise = 0.0 + scales * rng.standard_normal(scales.shape[0]) if scales is not None else None
         k = 0
         if cfg.position_noise_std_m > 0.0:
             position = position + noise[k:k + 3]

@@ -4,7 +4,9 @@ counterparts where numpy rounds in :mod:`stack._blas_order`'s orders (tests):
 * :func:`rotation_from_vector_kernel` -- ``stack.walk.bumpers.rotation_from_vector`` (Rodrigues);
 * :func:`quaternion_from_rotation_kernel` -- :func:`stack.dog.model.quaternion_xyzw_from_rotation`;
 * :func:`pose_rotation_kernel` -- what :class:`~stack.dog.model.BodyPose` stores for a quaternion
-  (the normalised quaternion and its rotation matrix, ``BodyPose.__post_init__``).
+  (the normalised quaternion and its rotation matrix, ``BodyPose.__post_init__``);
+* :func:`pose_kernel` -- all of ``BodyPose.__post_init__`` (its checks, copies, quaternion and
+  rotation), for ``BodyPose._exact``.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 
 from stack._blas_order import dot3, dot4
 
-__all__ = ["rotation_from_vector_kernel", "quaternion_from_rotation_kernel", "pose_rotation_kernel"]
+__all__ = ["rotation_from_vector_kernel", "quaternion_from_rotation_kernel", "pose_rotation_kernel", "pose_kernel"]
 
 
 @nb.njit(cache=True)
@@ -81,3 +83,23 @@ def pose_rotation_kernel(quaternion, R):  # pragma: no cover - compiled
     R[0, 0], R[0, 1], R[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
     R[1, 0], R[1, 1], R[1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
     R[2, 0], R[2, 1], R[2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+
+
+@nb.njit(cache=True)
+def pose_kernel(position, quaternion, p_out, q_out, R):  # pragma: no cover - compiled
+    """What ``BodyPose(position_in_world=position, quaternion_xyzw=quaternion)`` stores, into
+    ``p_out (3,)``, ``q_out (4,)`` and ``R (3, 3)``: the position copied, the quaternion normalised
+    by ``sqrt(q @ q)`` (numpy's ``dot`` order), its rotation (:func:`pose_rotation_kernel`).
+    Returns False (outputs undefined) where ``__post_init__`` raises: a non-finite position, or a
+    quaternion whose norm is not finite or below 1e-9."""
+    for i in range(3):
+        if not math.isfinite(position[i]):
+            return False
+        p_out[i] = position[i]
+    x, y, z, w = quaternion[0], quaternion[1], quaternion[2], quaternion[3]
+    n = math.sqrt(dot4(x, y, z, w, x, y, z, w))
+    if not math.isfinite(n) or n < 1e-9:
+        return False
+    q_out[0], q_out[1], q_out[2], q_out[3] = x, y, z, w
+    pose_rotation_kernel(q_out, R)
+    return True

@@ -82,7 +82,7 @@ def check_stance_mask(value: Any, name: str = "stance_mask") -> np.ndarray:
 
 def check_points(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
     a = np.asarray(value, dtype=np.float64)
-    if a.shape != shape or not np.all(np.isfinite(a)):
+    if a.shape != shape or not np.isfinite(a).all():
         raise InvalidInputError(name, f"must be finite with shape {shape} [m]", a.shape)
     return a
 

@@ -342,7 +342,7 @@ class StepExecutor:
             if leaning:
                 fade = 1.0 - float(traj.flight_fraction(tt)) if in_flight else 1.0
                 body_position = body_position + fade * lean
-            body_des = BodyPose(position_in_world=body_position, quaternion_xyzw=cmd.body_quaternion_xyzw)
+            body_des = BodyPose._exact(body_position, cmd.body_quaternion_xyzw)
             fraction = 1.0 if drop is not None else (traj.flight_fraction(tt) if in_flight else 0.0)
             q, body_cmd, flight_world, flight_body_cmd = self._command(body_des, feet_des, leg, in_flight, fraction)
             if self.config.stance_feedforward:

@@ -71,7 +71,7 @@ def upper_convex_hull_1d(s: Any, z: Any) -> np.ndarray:
 
 def _point(x: Any, name: str) -> np.ndarray:
     p = np.asarray(x, dtype=np.float64)
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
+    if p.shape != (3,) or not np.isfinite(p).all():
         raise InvalidInputError(name, "must be 3 finite numbers [m]", p.tolist() if p.size <= 6 else p.shape)
     return p
 

@@ -180,7 +180,7 @@ def _ppoly_eval(breaks: np.ndarray, coeffs: np.ndarray, t: Any, derivative: int 
 
 def _vector3(x: Any, name: str) -> np.ndarray:
     v = np.asarray(x, dtype=np.float64)
-    if v.shape != (3,) or not np.all(np.isfinite(v)):
+    if v.shape != (3,) or not np.isfinite(v).all():
         raise InvalidInputError(name, "must be 3 finite numbers", v.tolist() if v.size <= 6 else v.shape)
     return v
 
@@ -641,7 +641,7 @@ class StepTrajectory:
         if min_rate > 1.0:
             raise InvalidInputError("min_rate", "must be in (0, 1]", min_rate)
         m = np.asarray(measured_foot_world, dtype=np.float64)
-        if m.shape != (3,) or not np.all(np.isfinite(m)):
+        if m.shape != (3,) or not np.isfinite(m).all():
             raise InvalidInputError("measured_foot_world", "must be 3 finite numbers [m]", m.tolist() if m.size <= 6 else m.shape)
         t = float(t_s)
         if not math.isfinite(t):
