@@ -475,3 +475,37 @@ def test_exact_pose_equals_the_constructor():
     # other inputs go through the constructor
     pose = BodyPose._exact([1.0, 2.0, 3.0], (0.0, 0.0, 0.0, 2.0))
     np.testing.assert_array_equal(pose.quaternion_xyzw, [0.0, 0.0, 0.0, 1.0])
+
+
+def test_joint_order_slices_equal_the_index_arrays(kin):
+    """Pinocchio's joint order is JOINT_NAMES order here: the configuration and the stance
+    feedforward read slices instead of index arrays; the index-array path gives the same bits."""
+    import copy
+
+    assert kin._q_slice is not None and kin._v_identity
+    generic = copy.copy(kin)
+    generic._q_slice, generic._v_identity = None, False
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        body = BodyPose.from_rpy(rng.normal(size=3) * 0.2, *(rng.normal(size=3) * 0.2))
+        q = P.standing_joint_angles() + 0.2 * rng.normal(size=12)
+        assert np.array_equal(kin.configuration(body, q), generic.configuration(body, q))
+        shares = rng.uniform(0.0, 1.0, 4)
+        shares[rng.integers(4)] = rng.choice([0.0, 1.0])
+        for a, b in zip(kin.stance_forces_and_torques(body, q, shares), generic.stance_forces_and_torques(body, q, shares)):
+            assert a.tobytes() == b.tobytes()
+
+
+def test_parameter_table_caches_return_the_cached_constants():
+    """The per-table constant caches (identity first, then the LRU cache) give the same arrays
+    for the same table, equal arrays for an equal copy, and new ones for another table."""
+    from stack.dog.kinematics import _fk_constant_array, _leg_constants, _scalar_constant_array
+
+    other = dataclasses.replace(P, upper_leg_length_m=P.upper_leg_length_m + 0.01)
+    twin = dataclasses.replace(P)
+    for fn in (_fk_constant_array, _scalar_constant_array):
+        a = fn(P)
+        assert fn(P) is a and np.array_equal(fn(twin), a)
+        assert not np.array_equal(fn(other), a)
+        assert fn(P) is a  # back to the first table: the LRU cache's array
+    assert _leg_constants(P) is _leg_constants(P)

@@ -180,7 +180,29 @@ class StanceIK:
 
 
 # =========================================================================== closed-form FK / IK
-@functools.lru_cache(maxsize=8)
+def _params_cache(fn: Any) -> Any:
+    """``functools.lru_cache(maxsize=8)`` for a function of one :class:`DogParameters`, with the
+    last table's result returned on identity first: the control loop asks for the same table's
+    constants several times a tick, and hashing the frozen table costs microseconds each time."""
+    cached = functools.lru_cache(maxsize=8)(fn)
+    last: tuple[Any, Any] = (None, None)  # (table, result), replaced as one (threads)
+
+    @functools.wraps(fn)
+    def wrapper(params: DogParameters) -> Any:
+        nonlocal last
+        table, result = last
+        if params is table:
+            return result
+        result = cached(params)
+        last = (params, result)
+        return result
+
+    wrapper.cache_clear = cached.cache_clear  # type: ignore[attr-defined]
+    wrapper.cache_info = cached.cache_info  # type: ignore[attr-defined]
+    return wrapper
+
+
+@_params_cache
 def _leg_constants(params: DogParameters) -> dict[str, np.ndarray]:
     """Per-leg constants as ``(4, ...)`` arrays (cached per parameter table)."""
     legs = params.legs()
@@ -238,7 +260,7 @@ def foot_positions_in_body(joint_angles: Any, params: DogParameters = PARAMETERS
     return _fk_core(q, k["hip"], k["e"], k["l1"], k["fx"], k["l2"])
 
 
-@functools.lru_cache(maxsize=8)
+@_params_cache
 def _fk_constant_array(params: DogParameters) -> np.ndarray:
     """``(4, 7)`` per-leg FK constants ``(hip x, y, z, e, l1, fx, l2)`` for :func:`_fk_feet_kernel`."""
     k = _leg_constants(params)
@@ -339,7 +361,7 @@ def _ik_core(v: np.ndarray, e, l1, fx, l2, bend, lo, hi) -> tuple[np.ndarray, np
     return q, reason
 
 
-@functools.lru_cache(maxsize=8)
+@_params_cache
 def _scalar_constants(params: DogParameters) -> tuple[tuple[float, ...], ...]:
     """Per-leg constants as Python floats for :func:`_ik_scalar`."""
     k = _leg_constants(params)
@@ -350,7 +372,7 @@ def _scalar_constants(params: DogParameters) -> tuple[tuple[float, ...], ...]:
     )
 
 
-@functools.lru_cache(maxsize=8)
+@_params_cache
 def _scalar_constant_array(params: DogParameters) -> np.ndarray:
     """``(4, 14)`` the per-leg constants of :func:`_scalar_constants` as one array (numba kernels)."""
     return np.array(_scalar_constants(params), dtype=np.float64)
@@ -673,6 +695,11 @@ class DogKinematics:
         self._foot_frame_ints = tuple(int(f) for f in self.foot_frame_ids)
         self._leg_v_cols = [self.v_index[3 * i:3 * i + 3] for i in range(4)]
         self._v_cols = np.concatenate([np.arange(6), self.v_index])  # free flyer, then JOINT_NAMES order
+        # Pinocchio's joint order is JOINT_NAMES order (the URDF's) here: index with slices (views,
+        # the same numbers) instead of the index arrays
+        q0, v0 = int(self.q_index[0]), int(self.v_index[0])
+        self._q_slice = slice(q0, q0 + NUM_JOINTS) if np.array_equal(self.q_index, np.arange(q0, q0 + NUM_JOINTS)) else None
+        self._v_identity = bool(np.array_equal(self._v_cols, np.arange(m.nv)))
         armature = np.zeros(m.nv)
         armature[self.v_index] = params.reflected_inertia()
         m.armature = armature  # reflected motor inertia (the URDF has no field for it)
@@ -689,7 +716,10 @@ class DogKinematics:
         q = np.empty(self._nq)
         q[:3] = body.position_in_world
         q[3:7] = body.quaternion_xyzw
-        q[self.q_index] = qj
+        if self._q_slice is not None:
+            q[self._q_slice] = qj
+        else:
+            q[self.q_index] = qj
         return q
 
     def _update(self, body: BodyPose, joint_angles: Any) -> None:
@@ -808,12 +838,14 @@ class DogKinematics:
         pin.computeJointJacobians(model, data, q)
         pin.updateFramePlacements(model, data)
         cols = self._v_cols
-        g = g_full[cols]
+        identity = self._v_identity
+        g = g_full if identity else g_full[cols]
         J = np.zeros((4, 3, 6 + NUM_JOINTS))
         lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         for i, fid in enumerate(self._foot_frame_ints):
             if shares[i] > 0.0:
-                J[i] = pin.getFrameJacobian(model, data, fid, lwa)[:3, cols]
+                Jf = pin.getFrameJacobian(model, data, fid, lwa)
+                J[i] = Jf[:3] if identity else Jf[:3, cols]
         A = (J[:, :, :6] * s[:, None, None]).transpose(2, 0, 1).reshape(6, 12)  # base rows, scaled columns
         y = None
         if sum(v != 0.0 for v in shares) >= 3:  # the base rows have full rank: minimum norm by the normal equations
