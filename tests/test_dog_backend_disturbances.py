@@ -358,3 +358,27 @@ def test_measurement_noise_draw_equals_generator_normal():
         for _ in range(200):
             assert a.normal(0.0, scales).tobytes() == (0.0 + scales * b.standard_normal(scales.shape[0])).tobytes()
         assert a.random(8).tobytes() == b.random(8).tobytes()
+
+
+def test_reused_joint_states_and_base_pose_equal_fresh_queries():
+    """The first PD tick of a step reuses the joint states the last state measurement read, and
+    the measurement reuses the fall check's base pose: the same trajectories, bit for bit, as
+    querying PyBullet every time."""
+    rocks = _rocks()
+    cfg = walking_disturbances(seed=3, stop_on_fall=False, slip_rate_per_s=2.0, low_friction_patch_fraction=0.3)
+    runs = []
+    for fresh in (False, True):
+        with PyBulletQuadrupedBackend(rocks, cfg) as backend:
+            if fresh:
+                measure = backend._measure
+                backend._measure = lambda base=None: measure()  # type: ignore[method-assign]
+            cmds = trot_in_place(backend.state().truth.joint_angles_rad.copy())
+            out = []
+            for k in range(150):
+                if fresh:
+                    backend._joint_states_read = (-1, None)
+                s = backend.step(cmds[k % len(cmds)])
+                out.append(np.concatenate([s.truth.joint_angles_rad, s.truth.joint_rates_rad_s, s.body_position_in_world_m,
+                                           s.body_quaternion_xyzw, s.joint_torques_nm]))
+            runs.append(np.array(out))
+    assert runs[0].tobytes() == runs[1].tobytes()

@@ -589,6 +589,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         self._closed = False
         self._robot = -1
         self._external_force: list[float] | None = None
+        self._placement_kernels: tuple[Any, ...] | None = None  # the placement noise's compiled FK / IK and constants
         try:
             self._setup_engine()
             self._terrain_id, self.terrain_heightmap = self._build_terrain()
@@ -718,6 +719,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         self._liftoffs = [0] * 4
         self._placement_skipped = 0
         self._applied_q = as_joint_angles(q, "joint_angles_rad").copy()
+        self._joint_states_read: tuple[int, Any] = (-1, None)  # (physics steps, getJointStates) of _measure
         if self._patch_grid is not None:
             self._update_patch_friction(forward_kinematics=True)
         self._prev_measured: tuple[float, np.ndarray, np.ndarray] | None = None
@@ -760,29 +762,46 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         rows = list(zip(q_des.tolist(), qd_des.tolist(), kp.tolist(), kd.tolist(), tau_ff.tolist(), self._limits_list))
         contact_distance = cfg.fall_contact_distance_m
         tilted = self._tilted
+        sin_limit, tan_limit = self._sin_limit, self._tan_limit
+        tan_finite = tan_limit < math.inf  # else the tilt rule needs atan2: always through _tilted
         hx, hy, hz = self._body_half_extents
         # the body box cannot touch the terrain while its lowest corner is above this height [m]
         clear_z = self._terrain_top_m + contact_distance + 1e-3
         forces = self._last_torques.tolist()
+        get_joint_states, set_motors, step_simulation = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation
+        get_base, torque_control = p.getBasePositionAndOrientation, p.TORQUE_CONTROL
+        # the first PD tick's joint states: the ones _measure read after the last physics step
+        # (nothing has moved the robot since: the same numbers, one query fewer)
+        cached_steps, joint_states = self._joint_states_read
+        if cached_steps != self._physics_steps:
+            joint_states = None
+        base = None  # the base pose after the last physics step (for _measure)
         for _ in range(self._ticks):
             if patches:
                 self._update_patch_friction()
+            if joint_states is None:
+                joint_states = get_joint_states(robot, joints, physicsClientId=c)
             forces = []
-            for (qj, dqj, _, _), (qdes, vdes, kpj, kdj, ffj, lim) in zip(p.getJointStates(robot, joints, physicsClientId=c), rows):
+            for (qj, dqj, _, _), (qdes, vdes, kpj, kdj, ffj, lim) in zip(joint_states, rows):
                 t = kpj * (qdes - qj) + kdj * (vdes - dqj) + ffj
                 forces.append(lim if t > lim else (-lim if t < -lim else t))
+            joint_states = None
             for _ in range(self._substeps):
-                p.setJointMotorControlArray(robot, joints, p.TORQUE_CONTROL, forces=forces, physicsClientId=c)
+                set_motors(robot, joints, torque_control, forces=forces, physicsClientId=c)
                 if self._external_force is not None:  # like a torque, lasts one stepSimulation
-                    at = p.getBasePositionAndOrientation(robot, physicsClientId=c)[0]
+                    at = get_base(robot, physicsClientId=c)[0]
                     p.applyExternalForce(robot, -1, self._external_force, at, p.WORLD_FRAME, physicsClientId=c)
-                p.stepSimulation(physicsClientId=c)
+                step_simulation(physicsClientId=c)
                 self._physics_steps += 1
+                base = None
                 if self._fallen:
                     continue
-                (_, _, z), (x, y, zq, w) = p.getBasePositionAndOrientation(robot, physicsClientId=c)
+                base = get_base(robot, physicsClientId=c)
+                (_, _, z), (x, y, zq, w) = base
                 r20, r21, r22 = 2.0 * (x * zq - y * w), 2.0 * (y * zq + x * w), 1.0 - 2.0 * (x * x + y * y)
-                if tilted(r20, r21, r22):
+                # _tilted's rule, its common "level enough" case inline
+                if not (tan_finite and abs(r20) <= sin_limit and r22 > 0.0 and abs(r21) <= tan_limit * r22) \
+                        and tilted(r20, r21, r22):
                     self._fall(FALL_TILT)
                 elif z - (hx * abs(r20) + hy * abs(r21) + hz * abs(r22)) < clear_z:
                     for point in p.getContactPoints(robot, terrain, -1, -1, physicsClientId=c):
@@ -794,7 +813,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         self._time_s = self._physics_steps * cfg.physics_time_step_s
         self._last_torques = np.array(forces)
         self._steps += 1
-        self._state = self._measure()
+        self._state = self._measure(base)
         if cfg.gui and cfg.gui_realtime:
             lag = self._time_s - (time.perf_counter() - self._wall_start)
             if lag > 0:
@@ -1032,25 +1051,31 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
                         self._placement_offsets[i] *= left / max(left + self.command_period_s / release, 1e-12)
         if not self._placement_offsets.any():
             return q_des
-        from stack.dog.kinematics import _fk_constant_array, _fk_feet_kernel, _ik_legs_near_kernel, _scalar_constant_array
+        if self._placement_kernels is None:
+            from stack.dog.kinematics import _fk_constant_array, _fk_feet_kernel, _ik_legs_near_kernel, _scalar_constant_array
 
+            self._placement_kernels = (_fk_feet_kernel, _fk_constant_array(self.params), _ik_legs_near_kernel,
+                                       _scalar_constant_array(self.params))
+        fk, fk_constants, ik, ik_constants = self._placement_kernels
         q = np.array(q_des, dtype=np.float64)
         feet = np.empty((4, 3))
-        _fk_feet_kernel(_fk_constant_array(self.params), q, feet)  # foot_positions_in_body(q)
+        fk(fk_constants, q, feet)  # foot_positions_in_body(q)
         # the world offsets (dx, dy, 0) in the body frame: R^T d, one row per leg
         targets = feet + self._placement_offsets @ truth.body_rotation[:2, :]
         offset = (self._placement_offsets != 0.0).any(axis=1)
-        self._placement_skipped += int(_ik_legs_near_kernel(_scalar_constant_array(self.params), targets, offset, q,
-                                                           _PLACEMENT_MAX_JOINT_CHANGE_RAD))
+        self._placement_skipped += int(ik(ik_constants, targets, offset, q, _PLACEMENT_MAX_JOINT_CHANGE_RAD))
         return q
 
-    def _measure(self) -> QuadrupedState:
+    def _measure(self, base: Any = None) -> QuadrupedState:
         """The state now: ground truth from PyBullet, then the measured copy (noise, twist from
-        pose differences). Built with :meth:`QuadrupedState.trusted` (arrays are fresh)."""
+        pose differences). Built with :meth:`QuadrupedState.trusted` (arrays are fresh).
+        ``base``: ``getBasePositionAndOrientation`` as already read after the last physics step.
+        The joint states read here are kept for the next step's first PD tick."""
         cfg, c, robot, rng = self.config, self._client, self._robot, self._rng
-        pos, orn = p.getBasePositionAndOrientation(robot, physicsClientId=c)
+        pos, orn = p.getBasePositionAndOrientation(robot, physicsClientId=c) if base is None else base
         lin, ang = p.getBaseVelocity(robot, physicsClientId=c)
         states = p.getJointStates(robot, self._joints, physicsClientId=c)
+        self._joint_states_read = (self._physics_steps, states)
         q = np.array([s[0] for s in states])
         dq = np.array([s[1] for s in states])
         forces = [0.0] * 4
