@@ -680,3 +680,20 @@ def test_flight_fraction_of_one_time_is_the_array_answer_bit_for_bit():
     np.testing.assert_array_equal(got, want)
     with pytest.raises(InvalidInputError):
         tr.flight_fraction(math.nan)
+
+
+def test_one_point_foot_path_queries_equal_the_vectorised_ones(rock_map):
+    """The control loop's one-point paths (``FootPath._position_scalar`` on float lists, the
+    one-point ``hull_height_at``) give the vectorised paths' numbers bit for bit."""
+    a, b = np.array([-0.1, 0.02]), np.array([0.03, 0.0])
+    start = np.append(a, float(rock_map.height_at(a)) + R_FOOT)
+    end = np.append(b, float(rock_map.height_at(b)) + R_FOOT)
+    path = flight_foot_path(rock_map, start, end, lift_height_m=0.03)
+    assert len(path.hull_s_m) > 1
+    rng = np.random.default_rng(4)
+    for u in np.concatenate([rng.uniform(-0.1, 1.1, 300), [0.0, 1.0, path.descent_start_u]]):
+        one = np.array(path._position_scalar(float(u)))
+        assert one.tobytes() == path.position(np.array([u]))[0].tobytes() == path.position(float(u)).tobytes()
+        for point in (one, one[:2], one + rng.normal(0.0, 0.05, 3), np.array([np.nan, 0.3, 0.1])):
+            fast, vectorised = path.hull_height_at(point), path.hull_height_at(point[None])[0]
+            assert np.asarray(fast).tobytes() == np.asarray(vectorised).tobytes()

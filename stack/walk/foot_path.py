@@ -132,15 +132,18 @@ class FootPath:
         return (3.0 * c[0, k] * d + 2.0 * c[1, k]) * d + c[2, k]
 
     def _position_scalar(self, u: float) -> tuple[float, float, float]:
+        """:meth:`position` of one ``u`` in Python floats (the same operations in the same order)."""
         u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)
         x = self._breaks
         k = min(max(bisect.bisect_right(x, u) - 1, 0), len(x) - 2)
         d = u - x[k]
-        c = self._coeffs
-        out = []
-        for j in range(3):
-            out.append(((c[0, k, j] * d + c[1, k, j]) * d + c[2, k, j]) * d + c[3, k, j])
-        return out[0], out[1], out[2]
+        c = self.__dict__.get("_coeffs_py")
+        if c is None:  # the coefficients as nested lists of floats, (K-1, 3, 4) (built on first use)
+            c = [[[float(v) for v in self._coeffs[:, i, j]] for j in range(3)] for i in range(self._coeffs.shape[1])]
+            object.__setattr__(self, "_coeffs_py", c)
+        (c3x, c2x, c1x, c0x), (c3y, c2y, c1y, c0y), (c3z, c2z, c1z, c0z) = c[k]
+        return ((((c3x * d + c2x) * d + c1x) * d + c0x), (((c3y * d + c2y) * d + c1y) * d + c0y),
+                (((c3z * d + c2z) * d + c1z) * d + c0z))
 
     # ------------------------------------------------------------------ terrain checks
     def along_m(self, points: Any) -> np.ndarray:
@@ -151,6 +154,10 @@ class FootPath:
     def hull_height_at(self, points: Any) -> np.ndarray:
         """Height [m] of the hull (terrain + foot radius, no lift) under points ``(..., >=2)``
         projected onto the start -> end line (clamped to its ends)."""
+        if len(self.hull_s_m) > 1 and type(points) is np.ndarray and points.shape in ((3,), (2,)) and points.dtype == np.float64:
+            # one point (the slow-down's case): np.clip of one value in Python (NaN passes through)
+            s = (points[:2] - self.start[:2]) @ self._direction_xy
+            return np.interp(min(max(float(s), 0.0), self._span_m), self.hull_s_m, self.hull_z_m)
         s = np.clip(self.along_m(points), 0.0, self._span_m)
         if len(self.hull_s_m) == 1:
             return np.full(np.shape(s), float(self.hull_z_m[0]))

@@ -634,12 +634,13 @@ class StepTrajectory:
 
         never below ``min_rate`` (the clock never stops).
         """
-        for name, v in (("min_clearance_m", min_clearance_m), ("target_tolerance_m", target_tolerance_m)):
-            _positive(name, v, allow_zero=True)
-        for name, v in (("clearance_span_m", clearance_span_m), ("target_span_m", target_span_m), ("min_rate", min_rate)):
-            _positive(name, v)
-        if min_rate > 1.0:
-            raise InvalidInputError("min_rate", "must be in (0, 1]", min_rate)
+        if (min_clearance_m, clearance_span_m, target_tolerance_m, target_span_m, min_rate) != _SLOWDOWN_DEFAULTS:
+            for name, v in (("min_clearance_m", min_clearance_m), ("target_tolerance_m", target_tolerance_m)):
+                _positive(name, v, allow_zero=True)
+            for name, v in (("clearance_span_m", clearance_span_m), ("target_span_m", target_span_m), ("min_rate", min_rate)):
+                _positive(name, v)
+            if min_rate > 1.0:
+                raise InvalidInputError("min_rate", "must be in (0, 1]", min_rate)
         m = np.asarray(measured_foot_world, dtype=np.float64)
         if m.shape != (3,) or not np.isfinite(m).all():
             raise InvalidInputError("measured_foot_world", "must be 3 finite numbers [m]", m.tolist() if m.size <= 6 else m.shape)
@@ -659,6 +660,10 @@ class StepTrajectory:
             miss = math.hypot(m[0] - path.end[0], m[1] - path.end[1]) - target_tolerance_m
             rate = min(rate, 1.0 - max(miss, 0.0) / target_span_m)
         return float(min(1.0, max(min_rate, rate)))
+
+
+#: :meth:`StepTrajectory.flight_slowdown_rate`'s default settings (valid: not checked again per tick)
+_SLOWDOWN_DEFAULTS = (0.01, 0.01, 0.01, 0.02, 0.1)
 
 
 def flight_slowdown_rate(trajectory: StepTrajectory, measured_foot_world: Any, t_s: float, **kwargs: Any) -> float:
