@@ -120,6 +120,21 @@ def test_dead_end_check_passes_ordinary_steps():
     assert summary["reached"] and summary["planner_invocations"] == 1
 
 
+def _settled_stance(backend, half_width_m: float):
+    """Stand the robot at (0.3, 0.3) heading +x with the given half width, settle 0.3 s, and
+    return the terrain surface and the measured stance."""
+    from stack.dog.backend import JointCommand
+    from stack.dog.pybullet_backend import standing_start
+    from stack.walk.executor import measured_stance
+
+    surface = backend.terrain_heightmap
+    body, q = standing_start(surface, xy_in_world=(0.3, 0.3), yaw_rad=0.0, params=backend.params, half_width_m=half_width_m)
+    backend.reset(body=body, joint_angles_rad=q)
+    for _ in range(30):
+        state = backend.step(JointCommand.hold(q))
+    return surface, measured_stance(state)
+
+
 def test_a_start_stance_inside_the_monitor_but_outside_the_planning_margins_still_gets_a_plan():
     """The planner plans with stricter rules than the monitor (in-circles 4.2 cm against 4 cm).
     A settled start stance whose support triangles have 4.1 cm in-circles (the standing start
@@ -129,23 +144,16 @@ def test_a_start_stance_inside_the_monitor_but_outside_the_planning_margins_stil
     from dataclasses import replace
 
     from planners.footstep import plan_footsteps
-    from stack.dog.pybullet_backend import PyBulletBackendConfig, PyBulletQuadrupedBackend, standing_start
-    from stack.dog.backend import JointCommand
+    from stack.dog.pybullet_backend import PyBulletBackendConfig, PyBulletQuadrupedBackend
     from stack.terrain.registry import load_registered_heightmap
     from stack.walk.crossing import CrossingConfig, cross_terrain
-    from stack.walk.executor import measured_stance
     from stack.walk.footholds import LittleDogFootstepModel
     from stack.walk.stance import GAIT_ORDER, incircle_radius, support_legs
 
     hm = load_registered_heightmap("flat")
     cfg = CrossingConfig(max_sim_time_s=0.5)
     with PyBulletQuadrupedBackend(hm, PyBulletBackendConfig(seed=0)) as backend:
-        surface = backend.terrain_heightmap
-        body, q = standing_start(surface, xy_in_world=(0.3, 0.3), yaw_rad=0.0, params=backend.params, half_width_m=0.074)
-        backend.reset(body=body, joint_angles_rad=q)
-        for _ in range(30):
-            state = backend.step(JointCommand.hold(q))
-        stance = measured_stance(state)
+        surface, stance = _settled_stance(backend, 0.074)
         radii = [incircle_radius(stance[list(support_legs(i))]) for i in range(4)]
         assert cfg.safety.min_incircle_radius_m < min(radii) < cfg.plan_safety.min_incircle_radius_m, radii
         strict = LittleDogFootstepModel(surface, (1.0, 0.3), config=replace(cfg.footholds, safety=cfg.plan_safety))
@@ -160,11 +168,9 @@ def test_a_stance_with_every_in_circle_below_the_rule_steps_out_under_the_recove
     plan ("no_plan" at the start, "stuck" later). With the recovery rule (3 cm) the same
     invocation finds a plan, the monitor lets its first ``recovery_steps`` steps through under
     the relaxed rule, and then the robot replans with the ordinary rules ("recovery_end")."""
-    from stack.dog.pybullet_backend import PyBulletBackendConfig, PyBulletQuadrupedBackend, standing_start
-    from stack.dog.backend import JointCommand
+    from stack.dog.pybullet_backend import PyBulletBackendConfig, PyBulletQuadrupedBackend
     from stack.terrain.registry import load_registered_heightmap
     from stack.walk.crossing import CrossingConfig, cross_terrain
-    from stack.walk.executor import measured_stance
     from stack.walk.stance import incircle_radius, support_legs
 
     hm = load_registered_heightmap("flat")
@@ -172,12 +178,7 @@ def test_a_stance_with_every_in_circle_below_the_rule_steps_out_under_the_recove
     for name, cfg in (("plain", CrossingConfig(max_sim_time_s=4.0, recovery_incircle_radius_m=None)),
                       ("recovery", CrossingConfig(max_sim_time_s=4.0, recovery_incircle_radius_m=0.03, recovery_steps=1))):
         with PyBulletQuadrupedBackend(hm, PyBulletBackendConfig(seed=0)) as backend:
-            surface = backend.terrain_heightmap
-            body, q = standing_start(surface, xy_in_world=(0.3, 0.3), yaw_rad=0.0, params=backend.params, half_width_m=0.065)
-            backend.reset(body=body, joint_angles_rad=q)
-            for _ in range(30):
-                state = backend.step(JointCommand.hold(q))
-            stance = measured_stance(state)
+            surface, stance = _settled_stance(backend, 0.065)
             radii = [float(incircle_radius(stance[list(support_legs(i))])) for i in range(4)]
             assert 0.03 < min(radii) and max(radii) < cfg.safety.min_incircle_radius_m, radii
             results[name] = cross_terrain(backend, surface, (1.0, 0.3), config=cfg)

@@ -146,6 +146,17 @@ class BodyControllerConfig:
 
 
 # --------------------------------------------------------------------------- controllers
+def _update_arguments(desired_body: Any, measured_body: Any, measured_joint_angles_rad: Any, stance_mask: Any,
+                      dt_s: Any) -> tuple[BodyPose, BodyPose, np.ndarray, np.ndarray, float]:
+    """The checked arguments of :meth:`BodyController.update` (one-line errors naming the field)."""
+    desired = check_pose(desired_body, "desired_body")
+    measured = check_pose(measured_body, "measured_body")
+    q = as_joint_angles(measured_joint_angles_rad, "measured_joint_angles_rad")
+    if q.shape != (NUM_JOINTS,):
+        raise InvalidInputError("measured_joint_angles_rad", f"must have shape ({NUM_JOINTS},)", q.shape)
+    return desired, measured, q, check_stance_mask(stance_mask), check_dt(dt_s)
+
+
 class BodyController(abc.ABC):
     """Per-foot integrators ``I_f`` (body frame) that correct the body pose (appendices B, C)."""
 
@@ -193,13 +204,8 @@ class BodyController(abc.ABC):
             stance_mask: ``(4,)`` True for feet on the ground.
             dt_s: the tick length [s] (gains are per 10 ms tick, scaled by ``dt_s / 0.01``).
         """
-        desired = check_pose(desired_body, "desired_body")
-        measured = check_pose(measured_body, "measured_body")
-        q = as_joint_angles(measured_joint_angles_rad, "measured_joint_angles_rad")
-        if q.shape != (NUM_JOINTS,):
-            raise InvalidInputError("measured_joint_angles_rad", f"must have shape ({NUM_JOINTS},)", q.shape)
-        stance = check_stance_mask(stance_mask)
-        dt = check_dt(dt_s)
+        desired, measured, q, stance, dt = _update_arguments(desired_body, measured_body, measured_joint_angles_rad,
+                                                             stance_mask, dt_s)
         x_f = foot_positions_in_body(q, self.params)  # (4, 3) body frame
         X_f = measured.to_world(x_f)
         increments = self._increments(desired, measured, x_f, X_f, tick_gain(self.config.gain, dt))
@@ -257,13 +263,8 @@ class BodyControllerII(BodyController):
         """:meth:`BodyController.update` (same arguments) in one compiled call
         (:func:`_update_ii_kernel`: the same algorithm in scalar arithmetic, rounded in numpy's
         order; tests: bit for bit against :meth:`_update_numpy`)."""
-        desired = check_pose(desired_body, "desired_body")
-        measured = check_pose(measured_body, "measured_body")
-        q = as_joint_angles(measured_joint_angles_rad, "measured_joint_angles_rad")
-        if q.shape != (NUM_JOINTS,):
-            raise InvalidInputError("measured_joint_angles_rad", f"must have shape ({NUM_JOINTS},)", q.shape)
-        stance = check_stance_mask(stance_mask)
-        dt = check_dt(dt_s)
+        desired, measured, q, stance, dt = _update_arguments(desired_body, measured_body, measured_joint_angles_rad,
+                                                             stance_mask, dt_s)
         _update_ii_kernel(_fk_constant_array(self.params), np.ascontiguousarray(q, dtype=np.float64),
                           measured.position_in_world, measured.rotation, measured.quaternion_xyzw,
                           desired.position_in_world, desired.quaternion_xyzw, tick_gain(self.config.gain, dt), stance,
