@@ -152,9 +152,9 @@ def _triangle_margin_one(p: list[float], t: list[list[float]]) -> float:
     (ax, ay), (bx, by), (cx, cy) = t
     px, py = p
     cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
-    orient = 1.0 if cross >= 0.0 or math.isnan(cross) else -1.0  # np.sign, 0 -> 1
     if math.isnan(cross):
         return math.nan
+    orient = 1.0 if cross >= 0.0 else -1.0  # np.sign, 0 -> 1
     out = math.inf
     for ux, uy, vx, vy in ((ax, ay, bx, by), (bx, by, cx, cy), (cx, cy, ax, ay)):
         ex, ey = vx - ux, vy - uy
