@@ -292,6 +292,13 @@ def test_fall_detected_when_the_body_lands_on_the_ground(flat_backend):
     state, _ = hold_for(flat_backend, JointCommand.hold(q), 1.0)
     assert state.fallen and state.fall_reason == FALL_BODY_CONTACT
     assert 0.1 < state.time_s < 0.5  # ~sqrt(2 * 0.05 / g) = 0.1 s after the start
+    # where it touched, in the body frame: on the level box's underside (z = -0.07 m)
+    contact = flat_backend.fall_contact_in_body_m
+    hx, hy, hz = (0.5 * v for v in P.body_size_m)
+    assert contact is not None and contact[2] == pytest.approx(-hz, abs=2e-3)
+    assert abs(contact[0]) <= hx + 1e-3 and abs(contact[1]) <= hy + 1e-3
+    flat_backend.reset(body=BodyPose.from_rpy([0, 0, 0.3], roll=math.pi), joint_angles_rad=P.standing_joint_angles())
+    assert flat_backend.fall_contact_in_body_m is None  # a tilt reports no contact; reset clears it
 
 
 def test_fall_detected_when_pushed_over_but_not_by_a_nudge(flat_backend):

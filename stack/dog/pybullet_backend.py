@@ -345,6 +345,15 @@ def walking_disturbances(seed: int | None = 0, **overrides: Any) -> PyBulletBack
     return PyBulletBackendConfig(**{**EXPERIMENT_DISTURBANCES, **overrides, "seed": seed})
 
 
+def _point_in_body(point_in_world: Any, base: Any) -> np.ndarray:
+    """A world point in the body frame of PyBullet's base pose ``((x, y, z), (qx, qy, qz, qw))``."""
+    (px, py, pz), (x, y, z, w) = base
+    rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                    [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                    [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    return rot.T @ (np.asarray(point_in_world, dtype=np.float64) - np.array([px, py, pz]))
+
+
 # --------------------------------------------------------------------------- standing start
 def resting_foot_heights(terrain: Heightmap | None, feet_xy_in_world: Any, radius_m: float,
                          sample_spacing_m: float = 0.001) -> np.ndarray:
@@ -707,6 +716,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
         self._steps = 0
         self._fallen = False
         self._fall_reason = ""
+        self._fall_contact_in_body: np.ndarray | None = None
         self._last_torques = np.zeros(NUM_JOINTS)
         self._slip_until_s = np.full(4, -math.inf)
         self._slipping = np.zeros(4, dtype=bool)
@@ -807,6 +817,7 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
                     for point in p.getContactPoints(robot, terrain, -1, -1, physicsClientId=c):
                         if point[8] <= contact_distance:
                             self._fall(FALL_BODY_CONTACT)
+                            self._fall_contact_in_body = _point_in_body(point[5], base)
                             break
             if self._fallen and cfg.stop_on_fall:
                 break
@@ -838,6 +849,13 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
     @property
     def terrain_id(self) -> int:
         return self._terrain_id
+
+    @property
+    def fall_contact_in_body_m(self) -> np.ndarray | None:
+        """``(3,)`` where the body box first touched the terrain, in the body frame [m] (the box
+        is 0.34 x 0.12 x 0.14 m around the origin: x = +-0.17 is its front / rear end, z = -0.07
+        its underside); ``None`` unless the robot fell by body contact since the last reset."""
+        return None if self._fall_contact_in_body is None else self._fall_contact_in_body.copy()
 
     @property
     def slipping(self) -> np.ndarray:

@@ -30,6 +30,7 @@ from stack.walk.executor import (
     StepExecutor,
     measured_stance,
 )
+from stack.walk.falls import FallDetail
 from stack.walk.footholds import FootholdConfig, LittleDogFootstepModel
 from stack.walk.stance import GAIT_ORDER, SafetyConfig, check_step, next_leg
 
@@ -191,6 +192,9 @@ class CrossingResult:
             ``"unreachable"``, ``"plan_end"``, ...).
         control_time_s: wall-clock time in the controllers (for the real-time factor).
         backend_time_s: wall-clock time in the backend.
+        fall_detail: what the fall looked like (:class:`stack.walk.falls.FallDetail`: ``kind``
+            ``"tip"``, ``"graze"`` or ``"tilt"``, the phase, the centre of mass's margin, the body's
+            errors, where the box touched); ``None`` without a fall.
     """
 
     reached: bool
@@ -207,6 +211,7 @@ class CrossingResult:
     execution_wall_s: float
     step_outcomes: list[str]
     fall_reason: str = ""
+    fall_detail: FallDetail | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -220,6 +225,7 @@ class CrossingResult:
             "speed_cm_s": round(float(self.speed_cm_s), 3),
             "final_distance_m": round(float(self.final_distance_m), 4),
             "fall_reason": self.fall_reason or None,
+            "fall_detail": None if self.fall_detail is None else self.fall_detail.as_dict(),
             "replans": list(self.replans),
             "step_outcomes": {k: self.step_outcomes.count(k) for k in sorted(set(self.step_outcomes))},
             "execution_wall_s": round(float(self.execution_wall_s), 3),
@@ -279,6 +285,7 @@ def cross_terrain(
     wall0 = time.perf_counter()
     planning_wall = 0.0
     pending_reason = "start"
+    fall_detail: FallDetail | None = None
 
     def at_goal(s) -> bool:
         return float(np.linalg.norm(s.body.position_in_world[:2] - goal)) <= config.goal_radius_m
@@ -360,6 +367,7 @@ def cross_terrain(
         state = o.state
         if o.outcome == OUTCOME_FALL:
             status = "fall"
+            fall_detail = o.fall_detail
             break
         if recovery_left > 0:
             recovery_left -= 1
@@ -381,7 +389,7 @@ def cross_terrain(
         speed_cm_s=100.0 * distance / sim_time if sim_time > 0 else 0.0,
         replans=replans, final_distance_m=float(np.linalg.norm(state.body.position_in_world[:2] - goal)),
         control_time_s=executor.control_time_s, execution_wall_s=execution_wall, step_outcomes=outcomes,
-        fall_reason=state.fall_reason if state.fallen else "",
+        fall_reason=state.fall_reason if state.fallen else "", fall_detail=fall_detail,
     )
 
 

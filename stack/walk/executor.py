@@ -25,6 +25,7 @@ from stack.walk.bumpers import BumperConfig
 from stack.walk.flight_controller import FlightFootController
 from stack.walk.footholds import FootholdConfig, resting_heights
 from stack.walk.stance import support_legs, triangle_margin
+from stack.walk.falls import FallDetail
 from stack.walk.step_trajectory import DEFAULT_LIFT_HEIGHT_M, StepTimingConfig, StepTrajectory, plan_step
 
 __all__ = [
@@ -178,6 +179,8 @@ class StepOutcome:
         liftoff_com_margin_m: the measured centre of mass's margin in the support triangle when
             the flight phase started [m] (nan: the step never reached its flight phase).
         final_body: the last desired body pose (the next step starts its spline there).
+        fall_detail: the robot at the tick it fell (:class:`stack.walk.falls.FallDetail`; ``None``
+            unless the outcome is ``"fall"``).
     """
 
     outcome: str
@@ -191,6 +194,7 @@ class StepOutcome:
     liftoff_wait_ticks: int = 0
     liftoff_timeout: bool = False
     liftoff_com_margin_m: float = math.nan
+    fall_detail: FallDetail | None = None
 
 
 class StepExecutor:
@@ -254,6 +258,17 @@ class StepExecutor:
         com = self._kin().center_of_mass_in_world(state.body, state.joint_angles_rad)
         feet = measured_stance(state, self.params) if feet_in_world is None else feet_in_world
         return float(triangle_margin(com[:2], feet[list(support_legs(leg)), :2]))
+
+    def _fall_detail(self, state: QuadrupedState, leg: int, in_flight: bool, fraction: float,
+                     body_cmd: BodyPose) -> FallDetail:
+        """The measured state at the fall against the tick's command (``docs/walking.md``)."""
+        contact = getattr(self.backend, "fall_contact_in_body_m", None)
+        return FallDetail.at_fall(
+            reason=state.fall_reason, flight_leg=leg, in_flight=in_flight, flight_fraction=fraction,
+            com_in_world=self._kin().center_of_mass_in_world(state.body, state.joint_angles_rad),
+            feet_in_world=measured_stance(state, self.params), measured_position_in_world=state.body.position_in_world,
+            measured_rotation_to_world=state.body.rotation, commanded_position_in_world=body_cmd.position_in_world,
+            commanded_rotation_to_world=body_cmd.rotation, contact_in_body_m=contact)
 
     # ------------------------------------------------------------------ one step
     def plan(self, stance: np.ndarray, leg: int, target: np.ndarray, *,
@@ -322,6 +337,7 @@ class StepExecutor:
         tipping = self.config.tipping_margin_m
         drop: np.ndarray | None = None  # [m] where the flight foot is put down once the robot tips
         drop_ticks = 0
+        fall_detail: FallDetail | None = None
         while True:
             c0 = time.perf_counter()
             tt = min(tau, traj.duration_s)
@@ -358,6 +374,7 @@ class StepExecutor:
                 self.recorder.record_tick(state=state, commanded_joint_angles_rad=q)
             if state.fallen:
                 outcome = OUTCOME_FALL
+                fall_detail = self._fall_detail(state, leg, in_flight, fraction, body_cmd)
                 self.control_time_s += time.perf_counter() - c0
                 break
             rate = 1.0
@@ -433,7 +450,7 @@ class StepExecutor:
         return StepOutcome(outcome=outcome, start_time_s=t0, end_time_s=state.time_s, trajectory=traj,
                            landed_in_world=landed, slowdown_ticks=slow_ticks, final_body=self.desired_body, state=state,
                            liftoff_wait_ticks=gate_ticks, liftoff_timeout=gate_timeout,
-                           liftoff_com_margin_m=liftoff_margin)
+                           liftoff_com_margin_m=liftoff_margin, fall_detail=fall_detail)
 
     def hold(self) -> None:
         """Forget the desired body (after a replan or an ended step the next step's spline starts
