@@ -228,10 +228,12 @@ def test_record_tick_is_cheap():
     for s in states:
         rec.record_tick(state=s, commanded_joint_angles_rad=q)
     per_tick = (time.perf_counter() - t0) / len(states)
-    assert per_tick < 50e-6  # a few microseconds on an idle machine (docs/walk_trace.md)
+    # a guard against pathological costs only (it runs beside the other tests: 50 us failed
+    # once on the loaded 2-core machine); the cost itself, 0.6 us, is in docs/walk_trace.md
+    assert per_tick < 1e-3
     t0 = time.perf_counter()
     trace = rec.finish()
-    assert trace.num_ticks == 2000 and time.perf_counter() - t0 < 1.0
+    assert trace.num_ticks == 2000 and time.perf_counter() - t0 < 5.0
 
 
 # ----------------------------------------------------------------------------- the picture
