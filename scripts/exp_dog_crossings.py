@@ -54,6 +54,8 @@ def _one(job: tuple[str, float, int, bool, str]) -> dict:
 
 
 def _summarise(rows: list[dict]) -> dict:
+    from stack.walk.falls import FALL_KINDS
+
     out = {}
     for terrain in dict.fromkeys(r["terrain"] for r in rows):
         rs = [r for r in rows if r["terrain"] == terrain]
@@ -66,7 +68,7 @@ def _summarise(rows: list[dict]) -> dict:
             # stack.walk.falls: "tip" (centre of mass outside its support), "graze" (the box hit a
             # rock while the robot stood balanced), "tilt"
             "falls_by_kind": {k: sum(1 for r in rs if (r.get("fall_detail") or {}).get("kind") == k)
-                              for k in ("tip", "graze", "tilt")},
+                              for k in FALL_KINDS},
             "not_reached_without_fall": sum(1 for r in rs if not r["reached"] and not r["falls"]),
             "mean_planner_invocations": round(sum(r["planner_invocations"] for r in rs) / len(rs), 2),
             "mean_speed_reached_cm_s": round(sum(r["speed_cm_s"] for r in reached) / len(reached), 2) if reached else None,

@@ -7,8 +7,8 @@ import pytest
 
 from stack.dog.backend import FALL_BODY_CONTACT, FALL_TILT
 from stack.dog.model import rotation_from_rpy
-from stack.walk.falls import FallDetail, fall_kind, polygon_margin
-from stack.walk.stance import triangle_margin
+from stack.walk.falls import FallDetail, fall_kind
+from stack.walk.stance import support_margin, triangle_margin
 
 
 def test_fall_kinds():
@@ -20,7 +20,7 @@ def test_fall_kinds():
     assert fall_kind(FALL_BODY_CONTACT, math.nan) == "tip"
 
 
-def test_polygon_margin_of_a_triangle_is_the_triangle_margin():
+def test_support_margin_of_a_triangle_is_the_triangle_margin():
     rng = np.random.default_rng(4)
     for _ in range(200):
         tri = rng.uniform(-0.2, 0.2, (3, 2))
@@ -28,17 +28,17 @@ def test_polygon_margin_of_a_triangle_is_the_triangle_margin():
         if abs(u[0] * v[1] - u[1] * v[0]) < 1e-4:  # nearly degenerate
             continue
         p = rng.uniform(-0.25, 0.25, 2)
-        assert polygon_margin(p, tri) == pytest.approx(float(triangle_margin(p, tri)), abs=1e-12)
+        assert support_margin(p, tri) == pytest.approx(float(triangle_margin(p, tri)), abs=1e-12)
 
 
-def test_polygon_margin_of_a_square_against_closed_form():
+def test_support_margin_of_a_square_against_closed_form():
     square = np.array([[0.1, 0.1], [-0.1, 0.1], [-0.1, -0.1], [0.1, -0.1]])
-    assert polygon_margin([0.0, 0.0], square) == pytest.approx(0.1)
-    assert polygon_margin([0.07, -0.02], square) == pytest.approx(0.03)
-    assert polygon_margin([0.13, 0.0], square) == pytest.approx(-0.03)  # outside: minus the distance to the edge line
+    assert support_margin([0.0, 0.0], square) == pytest.approx(0.1)
+    assert support_margin([0.07, -0.02], square) == pytest.approx(0.03)
+    assert support_margin([0.13, 0.0], square) == pytest.approx(-0.03)  # outside: minus the distance to the edge line
     # the order of the vertices and an interior extra point do not matter
-    assert polygon_margin([0.07, -0.02], np.vstack([square[::-1], [[0.0, 0.0]]])) == pytest.approx(0.03)
-    assert polygon_margin([0.0, 0.0], [[0, 0], [0.1, 0.1], [0.2, 0.2]]) == -math.inf  # a line is no support
+    assert support_margin([0.07, -0.02], np.vstack([square[::-1], [[0.0, 0.0]]])) == pytest.approx(0.03)
+    assert support_margin([0.0, 0.0], [[0, 0], [0.1, 0.1], [0.2, 0.2]]) == -math.inf  # a line is no support
 
 
 def test_fall_detail_at_fall():

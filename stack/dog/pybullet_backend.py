@@ -77,6 +77,7 @@ from stack.dog.model import (
     BodyPose,
     DogParameters,
     as_joint_angles,
+    rotation_from_quaternion_xyzw,
     rotation_from_rpy,
     urdf_xml,
 )
@@ -347,11 +348,8 @@ def walking_disturbances(seed: int | None = 0, **overrides: Any) -> PyBulletBack
 
 def _point_in_body(point_in_world: Any, base: Any) -> np.ndarray:
     """A world point in the body frame of PyBullet's base pose ``((x, y, z), (qx, qy, qz, qw))``."""
-    (px, py, pz), (x, y, z, w) = base
-    rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                    [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                    [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
-    return rot.T @ (np.asarray(point_in_world, dtype=np.float64) - np.array([px, py, pz]))
+    position, quaternion = base
+    return rotation_from_quaternion_xyzw(quaternion).T @ (np.asarray(point_in_world, dtype=np.float64) - np.asarray(position))
 
 
 # --------------------------------------------------------------------------- standing start
@@ -852,9 +850,10 @@ class PyBulletQuadrupedBackend(QuadrupedBackend):
 
     @property
     def fall_contact_in_body_m(self) -> np.ndarray | None:
-        """``(3,)`` where the body box first touched the terrain, in the body frame [m] (the box
-        is 0.34 x 0.12 x 0.14 m around the origin: x = +-0.17 is its front / rear end, z = -0.07
-        its underside); ``None`` unless the robot fell by body contact since the last reset."""
+        """``(3,)`` where the body box first touched the terrain, in the body frame [m] (the box,
+        ``params.body_size_m``, is centred on the origin: x = +-half its length is its front /
+        rear end, z = -half its height its underside); ``None`` unless the robot fell by body
+        contact since the last reset."""
         return None if self._fall_contact_in_body is None else self._fall_contact_in_body.copy()
 
     @property

@@ -24,6 +24,7 @@ import numpy as np
 
 from stack.dog.backend import FALL_TILT
 from stack.dog.model import LEG_NAMES
+from stack.walk.stance import support_margin
 
 __all__ = [
     "FALL_KIND_TILT",
@@ -32,7 +33,6 @@ __all__ = [
     "FALL_KINDS",
     "FallDetail",
     "fall_kind",
-    "polygon_margin",
 ]
 
 FALL_KIND_TILT = "tilt"
@@ -47,37 +47,6 @@ def fall_kind(reason: str, com_margin_m: float) -> str:
     if reason == FALL_TILT:
         return FALL_KIND_TILT
     return FALL_KIND_GRAZE if com_margin_m >= 0.0 else FALL_KIND_TIP
-
-
-def polygon_margin(point_xy: Any, vertices_xy: Any) -> float:
-    """Signed x-y distance [m] of ``point_xy`` inside the convex hull of ``vertices_xy`` ``(K, 2)``
-    (K >= 3): the distance to the nearest hull edge, negative outside. A degenerate hull (all
-    points on a line) gives ``-inf``."""
-    p = np.asarray(point_xy, dtype=np.float64).reshape(2)
-    pts = sorted({(float(x), float(y)) for x, y in np.asarray(vertices_xy, dtype=np.float64).reshape(-1, 2)})
-
-    def cross(o: tuple[float, float], a: tuple[float, float], b: tuple[float, float]) -> float:
-        return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
-
-    lower: list[tuple[float, float]] = []
-    upper: list[tuple[float, float]] = []
-    for q in pts:  # Andrew's monotone chain, counter-clockwise
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], q) <= 0.0:
-            lower.pop()
-        lower.append(q)
-    for q in reversed(pts):
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], q) <= 0.0:
-            upper.pop()
-        upper.append(q)
-    hull = lower[:-1] + upper[:-1]
-    if len(hull) < 3:
-        return -math.inf
-    margin = math.inf
-    for i, a in enumerate(hull):
-        b = hull[(i + 1) % len(hull)]
-        length = math.hypot(b[0] - a[0], b[1] - a[1])
-        margin = min(margin, cross(a, b, (float(p[0]), float(p[1]))) / length)  # > 0: left of a -> b
-    return float(margin)
 
 
 @dataclass(frozen=True)
@@ -121,7 +90,7 @@ class FallDetail:
         com = np.asarray(com_in_world, dtype=np.float64)
         feet = np.asarray(feet_in_world, dtype=np.float64).reshape(4, 3)
         support = [i for i in range(4) if i != flight_leg] if in_flight else [0, 1, 2, 3]
-        margin = polygon_margin(com[:2], feet[support, :2])
+        margin = support_margin(com[:2], feet[support, :2])
         r_err = np.asarray(commanded_rotation_to_world, dtype=np.float64).T @ np.asarray(measured_rotation_to_world, dtype=np.float64)
         roll_err = 0.5 * float(r_err[2, 1] - r_err[1, 2])
         pitch_err = 0.5 * float(r_err[0, 2] - r_err[2, 0])

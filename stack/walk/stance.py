@@ -35,6 +35,10 @@ __all__ = [
     "stance_after",
     "incircle_radius",
     "triangle_margin",
+    "convex_polygon",
+    "polygon_edge_lines",
+    "polygon_margin",
+    "support_margin",
     "diagonal_distances",
     "SafetyConfig",
     "SafetyVerdict",
@@ -167,6 +171,53 @@ def _triangle_margin_one(p: list[float], t: list[list[float]]) -> float:
             return math.nan
         out = d if d < out else out
     return out
+
+
+def convex_polygon(points_xy: np.ndarray) -> np.ndarray:
+    """Counter-clockwise convex hull ``(M, 2)`` of a few x-y points (monotone chain); fewer than
+    three rows when the points are collinear."""
+    pts = sorted(map(tuple, np.asarray(points_xy, dtype=np.float64).tolist()))
+
+    def half(seq: Any) -> list:
+        out: list = []
+        for q in seq:
+            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (q[1] - out[-2][1])
+                                     - (out[-1][1] - out[-2][1]) * (q[0] - out[-2][0])) <= 0.0:
+                out.pop()
+            out.append(q)
+        return out
+
+    lower, upper = half(pts), half(reversed(pts))
+    return np.array(lower[:-1] + upper[:-1], dtype=np.float64).reshape(-1, 2)
+
+
+def polygon_edge_lines(polygon_ccw: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """Inward unit normals ``(M, 2)`` and offsets ``(M,)`` of a convex ccw polygon's edges:
+    the signed distance of ``p`` to edge ``k`` is ``normals[k] . p - offsets[k]``."""
+    if len(polygon_ccw) < 3:
+        return None
+    e = np.roll(polygon_ccw, -1, axis=0) - polygon_ccw
+    length = np.hypot(e[:, 0], e[:, 1])
+    normals = np.column_stack([-e[:, 1], e[:, 0]]) / length[:, None]
+    return normals, np.einsum("ij,ij->i", normals, polygon_ccw)
+
+
+def polygon_margin(points_xy: np.ndarray, lines: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """Signed x-y distance of points ``(..., 2)`` to the boundary of a convex polygon given by
+    :func:`polygon_edge_lines` (positive inside; -inf for a degenerate polygon)."""
+    p = np.asarray(points_xy, dtype=np.float64)[..., :2]
+    if lines is None:
+        return np.full(p.shape[:-1], -np.inf)
+    normals, offsets = lines
+    return np.min(p @ normals.T - offsets, axis=-1)
+
+
+def support_margin(point_xy: Any, vertices_xy: Any) -> float:
+    """Signed x-y distance [m] of one point inside the convex hull of ``(K, 2)`` support points
+    (the feet's x-y): to the nearest hull edge, negative outside, ``-inf`` for collinear points.
+    For three points it is :func:`triangle_margin`."""
+    return float(polygon_margin(np.asarray(point_xy, dtype=np.float64).reshape(2),
+                                polygon_edge_lines(convex_polygon(np.asarray(vertices_xy, dtype=np.float64).reshape(-1, 2)))))
 
 
 def diagonal_distances(stances: Any) -> np.ndarray:

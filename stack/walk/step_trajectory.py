@@ -45,7 +45,7 @@ from stack.errors import InvalidInputError
 from stack.terrain.heightmap import Heightmap
 from stack.walk.body_targets import BodyTargetConfig, StepBodyTargets, rotation_angle_rad, step_body_targets
 from stack.walk.foot_path import FootPath, flight_foot_path
-from stack.walk.stance import as_stance, support_legs, triangle_margin
+from stack.walk.stance import as_stance, convex_polygon, polygon_edge_lines, polygon_margin, support_legs, triangle_margin
 
 __all__ = [
     "DEFAULT_LIFT_HEIGHT_M",
@@ -191,44 +191,6 @@ def _readonly(x: Any) -> np.ndarray:
     return a
 
 
-def _convex_polygon(points_xy: np.ndarray) -> np.ndarray:
-    """Counter-clockwise convex hull ``(M, 2)`` of a few x-y points (monotone chain)."""
-    pts = sorted(map(tuple, np.asarray(points_xy, dtype=np.float64).tolist()))
-
-    def half(seq: Any) -> list:
-        out: list = []
-        for q in seq:
-            while len(out) >= 2 and ((out[-1][0] - out[-2][0]) * (q[1] - out[-2][1])
-                                     - (out[-1][1] - out[-2][1]) * (q[0] - out[-2][0])) <= 0.0:
-                out.pop()
-            out.append(q)
-        return out
-
-    lower, upper = half(pts), half(reversed(pts))
-    return np.array(lower[:-1] + upper[:-1], dtype=np.float64).reshape(-1, 2)
-
-
-def _edge_lines(polygon_ccw: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """Inward unit normals ``(M, 2)`` and offsets ``(M,)`` of a convex ccw polygon's edges:
-    the signed distance of ``p`` to edge ``k`` is ``normals[k] . p - offsets[k]``."""
-    if len(polygon_ccw) < 3:
-        return None
-    e = np.roll(polygon_ccw, -1, axis=0) - polygon_ccw
-    length = np.hypot(e[:, 0], e[:, 1])
-    normals = np.column_stack([-e[:, 1], e[:, 0]]) / length[:, None]
-    return normals, np.einsum("ij,ij->i", normals, polygon_ccw)
-
-
-def _polygon_margin(points_xy: np.ndarray, lines: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
-    """Signed x-y distance of points ``(..., 2)`` to the boundary of a convex polygon given by
-    :func:`_edge_lines` (positive inside; -inf for a degenerate polygon)."""
-    p = np.asarray(points_xy, dtype=np.float64)[..., :2]
-    if lines is None:
-        return np.full(p.shape[:-1], -np.inf)
-    normals, offsets = lines
-    return np.min(p @ normals.T - offsets, axis=-1)
-
-
 def _zmp_margins(breaks: np.ndarray, coeffs: np.ndarray, stance_s: float, flight_s: float,
                  stance_lines: Any, flight_lines: Any, ground_z: float) -> tuple[float, float]:
     """Smallest margins [m] of the cart-table zero-moment point ``p_xy - (z - ground) / g a_xy``
@@ -240,8 +202,8 @@ def _zmp_margins(breaks: np.ndarray, coeffs: np.ndarray, stance_s: float, flight
     a = _ppoly_eval(breaks, coeffs, t, derivative=2)
     a[t > breaks[-1]] = 0.0
     zmp = p[:, :2] - ((p[:, 2] - ground_z) / GRAVITY_M_S2)[:, None] * a[:, :2]
-    return (float(np.min(_polygon_margin(zmp[:_ZMP_SAMPLES], stance_lines))),
-            float(np.min(_polygon_margin(zmp[_ZMP_SAMPLES:], flight_lines))))
+    return (float(np.min(polygon_margin(zmp[:_ZMP_SAMPLES], stance_lines))),
+            float(np.min(polygon_margin(zmp[_ZMP_SAMPLES:], flight_lines))))
 
 
 def _body_spline(p0: np.ndarray, p1: np.ndarray, p2: np.ndarray, v0: np.ndarray, stance_s: float, flight_s: float,
@@ -397,8 +359,8 @@ class StepTrajectory:
         s = self.stance_start
         ground_z = float(np.mean(s[list(support_legs(self.leg)), 2])) - self.params.foot_radius_m
         zs, zf = _zmp_margins(self.body_breaks_s, self.body_coeffs, self.stance_duration_s, self.flight_duration_s,
-                              _edge_lines(_convex_polygon(s[:, :2])),
-                              _edge_lines(_convex_polygon(self.body_targets.support_triangle[:, :2])), ground_z)
+                              polygon_edge_lines(convex_polygon(s[:, :2])),
+                              polygon_edge_lines(convex_polygon(self.body_targets.support_triangle[:, :2])), ground_z)
         set_(self, "stance_zmp_margin_m", zs)
         set_(self, "flight_zmp_margin_m", zf)
         ts = np.linspace(0.0, t_end, _SPEED_SAMPLES)
@@ -723,8 +685,8 @@ def plan_step(
                    rotation_angle_rad(q1, q2) / wb, timing.min_flight_duration_s)
 
     # body spline through B0, B1', B2' (coincident points dropped), stretched until it is gentle enough
-    stance_lines = _edge_lines(_convex_polygon(s[:, :2]))
-    flight_lines = _edge_lines(_convex_polygon(bt.support_triangle[:, :2]))
+    stance_lines = polygon_edge_lines(convex_polygon(s[:, :2]))
+    flight_lines = polygon_edge_lines(convex_polygon(bt.support_triangle[:, :2]))
     ground_z = float(np.mean(s[list(support_legs(i)), 2])) - params.foot_radius_m
     check_zmp = timing.min_zmp_margin_m > -math.inf
     for _ in range(timing.max_stretch_iterations + 1):
