@@ -20,6 +20,7 @@ from stack.dog.model import PARAMETERS, BodyPose, DogParameters
 from stack.errors import InvalidInputError
 from stack.terrain.heightmap import Heightmap
 from stack.walk.body_controller import make_body_controller
+from stack.walk.body_guard import BodyGuardConfig, MeasuredBodyGuard
 from stack.walk.body_targets import BodyTargetConfig
 from stack.walk.bumpers import BumperConfig
 from stack.walk.flight_controller import FlightFootController
@@ -110,6 +111,10 @@ class ExecutorConfig:
             slope limit, ``FootholdConfig.contact_slope_limit_rad``).
         load_transfer_s: how long a foot that has just landed takes to get its full share of the
             load back [s]; 0.2.
+        body_guard: *our addition* to appendix E: the body's bumper spheres, grown by 3 cm, queried
+            at the *measured* pose every tick lift and turn the body target while the measured box
+            comes near a rock (:class:`~stack.walk.body_guard.MeasuredBodyGuard`); ``None``: off.
+            Modular rocks, 10 starts x seeds 0-19: 70 -> 101 of 200 reached (``docs/walking.md``).
         tipping_margin_m: *our addition*: in the flight phase, once the measured whole-body
             centre of mass is this far *outside* the support triangle [m] the robot is tipping:
             the flight foot is put straight down where it is (at the foot speed, the body target
@@ -138,12 +143,15 @@ class ExecutorConfig:
     lift_height_m: float = DEFAULT_LIFT_HEIGHT_M
     stance_feedforward: bool = True
     load_transfer_s: float = 0.2
+    body_guard: BodyGuardConfig | None = field(default_factory=BodyGuardConfig)
     tipping_margin_m: float | None = 0.005
 
     def __post_init__(self) -> None:
         for name in ("flight_controller", "bumpers", "rebase_integrators", "stance_feedforward"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidInputError(name, "must be True or False", getattr(self, name))
+        if self.body_guard is not None and not isinstance(self.body_guard, BodyGuardConfig):
+            raise InvalidInputError("body_guard", "must be a BodyGuardConfig or None", type(self.body_guard).__name__)
         if self.body_controller not in ("none", "I", "II"):
             raise InvalidInputError("body_controller", "must be 'none', 'I' or 'II'", self.body_controller)
         for name in ("body_controller_gain", "flight_controller_gain"):
@@ -223,6 +231,9 @@ class StepExecutor:
         self._last_feet_in_body: np.ndarray | None = None  # last tick's body-relative foot targets
         self._rebase = False
         self._load_shares = np.ones(4)  # each foot's share of the load in the feedforward [0, 1]
+        self.body_guard = None
+        if config.body_guard is not None and heightmap is not None:
+            self.body_guard = MeasuredBodyGuard(heightmap, config.body_guard, params=self.params)
 
     def _kin(self) -> Any:
         if self._kinematics is None:
@@ -463,6 +474,7 @@ class StepExecutor:
                  flight_fraction: float) -> tuple[np.ndarray, BodyPose, np.ndarray, np.ndarray | None]:
         """One tick's joint angles (``docs/walking.md``, per-tick order):
 
+        0. the measured-pose body guard lifts and turns the body target (``stack.walk.body_guard``);
         1. appendix E: the bumpers and reach forces correct the body target; stance feet stay on
            their footholds, the flight foot moves with the body (blended back near touch-down);
         2. appendix B/C: the body controller's integrators are added to every foot;
@@ -473,6 +485,8 @@ class StepExecutor:
         mask = np.ones(4, dtype=bool)
         if in_flight:
             mask[leg] = False
+        if self.body_guard is not None:
+            body_des = self.body_guard.apply(body_des)
         if self.bumpers is not None:
             res = self.bumpers.body_correction(body_des, feet_des, stance_mask=mask, flight_phase_fraction=float(flight_fraction),
                                                dt_s=self.backend.command_period_s)
@@ -507,6 +521,8 @@ class StepExecutor:
         mask = np.ones(4, dtype=bool)
         if in_flight:
             mask[leg] = False
+        if self.body_guard is not None:
+            self.body_guard.update(state.body, dt)
         self.body_controller.update(desired_body=body_cmd, measured_body=state.body,
                                     measured_joint_angles_rad=state.joint_angles_rad, stance_mask=mask, dt_s=dt)
         if in_flight and self.flight_controller is not None:
