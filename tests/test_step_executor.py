@@ -110,7 +110,8 @@ def test_shift_adds_to_the_integrators_and_is_clipped():
 
 @pytest.mark.parametrize("field, value", [("liftoff_com_margin_m", float("nan")), ("liftoff_com_margin_m", True),
                                           ("liftoff_wait_s", -1.0), ("load_transfer_s", -0.1),
-                                          ("stance_feedforward", "yes"), ("tipping_margin_m", float("nan"))])
+                                          ("stance_feedforward", "yes"), ("tipping_margin_m", float("nan")),
+                                          ("desired_joint_rates", 1), ("body_guard", 0.03)])
 def test_executor_config_checks_the_new_fields(field, value):
     with pytest.raises(InvalidInputError, match=field):
         ExecutorConfig(**{field: value})
@@ -205,3 +206,50 @@ def test_a_tipping_robot_puts_its_flight_foot_down_where_it_is():
     assert out.end_time_s - out.start_time_s < traj.duration_s
     with pytest.raises(InvalidInputError, match="tipping_margin_m"):
         ExecutorConfig(tipping_margin_m=-0.01)
+
+
+class CommandRecorder(FakeQuadrupedBackend):
+    """The fake backend keeping every command."""
+
+    def __init__(self, config: FakeBackendConfig) -> None:
+        super().__init__(config)
+        self.commands: list = []
+
+    def step(self, command):
+        self.commands.append(command)
+        return super().step(command)
+
+
+def test_the_servos_get_the_commanded_angles_rate():
+    backend = CommandRecorder(FakeBackendConfig(body_mode="feet"))
+    ex = StepExecutor(backend, flat(), config=ExecutorConfig(liftoff_com_margin_m=None))
+    assert ex.config.desired_joint_rates
+    stance = measured_stance(backend.state())
+    ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.0])
+    cmds = backend.commands
+    dt = backend.command_period_s
+    assert cmds[0].joint_rates_rad_s is None  # no previous command yet
+    moving = 0
+    for prev, cmd in zip(cmds, cmds[1:]):
+        expected = (cmd.joint_angles_rad - prev.joint_angles_rad) / dt
+        np.testing.assert_allclose(cmd.joint_rates_rad_s, expected, rtol=1e-12, atol=1e-12)
+        moving += bool(np.abs(expected).max() > 0.1)
+    assert moving > 10  # the flight leg swings: the rates are not all zero
+    # the next step goes on from the last command; after hold() the first command has none again
+    stance = measured_stance(backend.state())
+    n = len(cmds)
+    ex.execute(stance, FR, stance[FR] + [0.04, 0.0, 0.0])
+    np.testing.assert_allclose(cmds[n].joint_rates_rad_s, (cmds[n].joint_angles_rad - cmds[n - 1].joint_angles_rad) / dt)
+    ex.hold()
+    n = len(cmds)
+    stance = measured_stance(backend.state())
+    ex.execute(stance, HL, stance[HL] + [0.04, 0.0, 0.0])
+    assert cmds[n].joint_rates_rad_s is None
+
+
+def test_no_desired_rates_when_switched_off():
+    backend = CommandRecorder(FakeBackendConfig(body_mode="feet"))
+    ex = StepExecutor(backend, flat(), config=ExecutorConfig(liftoff_com_margin_m=None, desired_joint_rates=False))
+    stance = measured_stance(backend.state())
+    ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.0])
+    assert backend.commands and all(c.joint_rates_rad_s is None for c in backend.commands)

@@ -115,6 +115,13 @@ class ExecutorConfig:
             at the *measured* pose every tick lift and turn the body target while the measured box
             comes near a rock (:class:`~stack.walk.body_guard.MeasuredBodyGuard`); ``None``: off.
             Modular rocks, 10 starts x seeds 0-19: 70 -> 101 of 200 reached (``docs/walking.md``).
+        desired_joint_rates: *our addition*: send the servos the commanded joint rates with the
+            angles (``JointCommand.joint_rates_rad_s``: the commanded angles' difference over the
+            last tick, within the velocity limit), so that their damping acts on the rate error;
+            True. With 0 (False) the published 0.32 N m s/rad brakes every joint motion, the
+            support legs' too while the body moves over them (tangential forces at the feet,
+            flight-foot lag). Modular rocks with the body guard, 10 starts x seeds 10-19: 51 -> 67
+            of 100 reached (``docs/walking.md``).
         tipping_margin_m: *our addition*: in the flight phase, once the measured whole-body
             centre of mass is this far *outside* the support triangle [m] the robot is tipping:
             the flight foot is put straight down where it is (at the foot speed, the body target
@@ -145,9 +152,10 @@ class ExecutorConfig:
     load_transfer_s: float = 0.2
     body_guard: BodyGuardConfig | None = field(default_factory=BodyGuardConfig)
     tipping_margin_m: float | None = 0.005
+    desired_joint_rates: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("flight_controller", "bumpers", "rebase_integrators", "stance_feedforward"):
+        for name in ("flight_controller", "bumpers", "rebase_integrators", "stance_feedforward", "desired_joint_rates"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidInputError(name, "must be True or False", getattr(self, name))
         if self.body_guard is not None and not isinstance(self.body_guard, BodyGuardConfig):
@@ -231,6 +239,7 @@ class StepExecutor:
         self._last_feet_in_body: np.ndarray | None = None  # last tick's body-relative foot targets
         self._rebase = False
         self._load_shares = np.ones(4)  # each foot's share of the load in the feedforward [0, 1]
+        self._q_prev: np.ndarray | None = None  # last tick's commanded joint angles (desired rates)
         self.body_guard = None
         if config.body_guard is not None and heightmap is not None:
             self.body_guard = MeasuredBodyGuard(heightmap, config.body_guard, params=self.params)
@@ -377,6 +386,14 @@ class StepExecutor:
                 command = JointCommand(joint_angles_rad=q, feedforward_torques_nm=self._feedforward(state, leg, in_flight, unload))
             else:
                 command = JointCommand.hold(q)
+            if self.config.desired_joint_rates:
+                # the servos' damping on the rate error: the commanded angles' rate over the tick
+                if self._q_prev is not None:
+                    limit = self.params.velocity_limit_rad_s
+                    rates = np.clip((q - self._q_prev) / dt, -limit, limit)
+                    command = JointCommand(joint_angles_rad=q, joint_rates_rad_s=rates,
+                                           feedforward_torques_nm=command.feedforward_torques_nm)
+                self._q_prev = q.copy()
             self.control_time_s += time.perf_counter() - c0
             state = backend.step(command)
             c0 = time.perf_counter()
@@ -468,6 +485,7 @@ class StepExecutor:
         at the measured pose, at rest)."""
         self.desired_body = None
         self._end_velocity = None
+        self._q_prev = None
 
     # ------------------------------------------------------------------ internals
     def _command(self, body_des: BodyPose, feet_des: np.ndarray, leg: int, in_flight: bool,
