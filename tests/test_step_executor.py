@@ -253,3 +253,61 @@ def test_no_desired_rates_when_switched_off():
     stance = measured_stance(backend.state())
     ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.0])
     assert backend.commands and all(c.joint_rates_rad_s is None for c in backend.commands)
+
+
+def test_the_balanced_pose_of_four_feet_in_closed_form():
+    """``balanced_pose``: x-y at the feet's centroid, x axis from the hind to the front centroid,
+    y from the right to the left one, height = terrain + the nominal body height (flat: 0)."""
+    _, ex, _ = executor(ExecutorConfig())
+    r = 0.0125  # foot centres this high on flat ground [m]
+    h = 0.03  # the front feet stand h higher [m]: the hind-front centroids 0.2 m apart
+    stance = np.array([[0.11, 0.07, r + h], [0.09, -0.05, r + h], [-0.09, 0.06, r], [-0.11, -0.06, r]])
+    pose = ex.balanced_pose(stance)
+    np.testing.assert_allclose(pose.position_in_world[:2], stance[:, :2].mean(axis=0), atol=1e-12)
+    x = (stance[0] + stance[1] - stance[2] - stance[3]) / 2.0
+    np.testing.assert_allclose(pose.rotation[:, 0], x / np.linalg.norm(x), atol=1e-12)
+    np.testing.assert_allclose(pose.rotation.T @ pose.rotation, np.eye(3), atol=1e-12)
+    assert np.linalg.det(pose.rotation) == pytest.approx(1.0) and pose.rotation[2, 2] > 0.98  # z up
+    y = (stance[0] + stance[2] - stance[1] - stance[3]) / 2.0
+    y -= (y @ pose.rotation[:, 0]) * pose.rotation[:, 0]
+    np.testing.assert_allclose(pose.rotation[:, 1], y / np.linalg.norm(y), atol=1e-12)
+    assert np.arcsin(pose.rotation[2, 0]) == pytest.approx(np.arctan2(h, 0.2), abs=1e-3)  # nose up with the front feet
+    assert pose.position_in_world[2] == pytest.approx(ex.config.body_targets.nominal_body_height_m, abs=2e-3)
+
+
+def test_settle_moves_the_body_over_the_centroid_of_its_feet_and_the_next_step_starts_there():
+    """``settle``: the body target goes from the measured pose to the balanced pose; on the fake
+    backend (the body follows its feet) the body ends over the feet's centroid; the next step's
+    spline starts at the balanced pose, at rest."""
+    from stack.dog.backend import JointCommand
+    from stack.dog.kinematics import foot_positions_in_world, stance_ik
+
+    backend, ex, rec = executor(ExecutorConfig())
+    body0 = backend.state().body
+    feet = foot_positions_in_world(body0, backend.params.standing_joint_angles(), backend.params)
+    feet[:, :2] += [-0.025, 0.015]  # the body stands 2.5 cm ahead of and 1.5 cm right of its feet
+    q = stance_ik(body0.position_in_world, body0.rotation, feet, backend.params).joint_angles
+    assert np.isfinite(q).all()
+    backend.reset(body=body0, joint_angles_rad=q)
+    stance = measured_stance(backend.state())
+    goal = ex.balanced_pose(stance)
+    out = ex.settle(stance, duration_s=0.4, leg=FL)
+    assert not out.fell and out.end_time_s - out.start_time_s == pytest.approx(0.4)
+    assert len(rec.q) == 40
+    for _ in range(10):  # the fake joints lag by 20 ms
+        backend.step(JointCommand.hold(rec.q[-1]))
+    body = backend.state().body
+    np.testing.assert_allclose(body.position_in_world[:2], stance[:, :2].mean(axis=0), atol=1.5e-3)
+    assert body.position_in_world[2] == pytest.approx(goal.position_in_world[2], abs=2e-3)
+    assert np.linalg.norm(body0.position_in_world[:2] - stance[:, :2].mean(axis=0)) > 0.025  # it had to move
+    np.testing.assert_allclose(ex.desired_body.position_in_world, goal.position_in_world, atol=1e-12)
+    traj = ex.plan(measured_stance(backend.state()), FL, stance[FL] + [0.04, 0.0, 0.0])
+    np.testing.assert_allclose(traj.body_pose_at(0.0).position_in_world, goal.position_in_world, atol=1e-9)
+    np.testing.assert_allclose(traj.body_start_velocity_m_s, 0.0, atol=1e-12)
+
+
+def test_settle_after_tip_is_checked():
+    for bad in (0.0, -0.1, float("nan"), True):
+        with pytest.raises(InvalidInputError, match="settle_after_tip_s"):
+            ExecutorConfig(settle_after_tip_s=bad)
+    assert ExecutorConfig(settle_after_tip_s=None).settle_after_tip_s is None

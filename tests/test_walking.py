@@ -190,3 +190,62 @@ def test_a_stance_with_every_in_circle_below_the_rule_steps_out_under_the_recove
         CrossingConfig(recovery_incircle_radius_m=0.0)
     with pytest.raises(InvalidInputError, match="recovery_steps"):
         CrossingConfig(recovery_steps=0)
+
+
+@pytest.mark.parametrize("settle_s", [None, 0.3])
+def test_a_caught_tip_settles_on_four_feet_before_the_replan(monkeypatch, settle_s):
+    """``ExecutorConfig.settle_after_tip_s``: after a ``tipping`` step the crossing moves the body
+    over the four feet (``StepExecutor.settle``, that long) and then replans; off: it replans at
+    once. The tip is forced (the fake body cannot tip) in the third step's flight."""
+    from stack.dog.fake_backend import FakeBackendConfig, FakeQuadrupedBackend
+    from stack.dog.pybullet_backend import standing_start
+    from stack.terrain import heightmap_from_arrays
+    from stack.walk.crossing import CrossingConfig, cross_terrain
+    from stack.walk.executor import ExecutorConfig, StepExecutor
+
+    hm = heightmap_from_arrays(np.zeros((81, 201)), 0.005, (-0.2, -0.2))
+    backend = FakeQuadrupedBackend(FakeBackendConfig(body_mode="feet"))
+    body, q = standing_start(hm, xy_in_world=(0.0, 0.0), yaw_rad=0.0, params=backend.params, half_width_m=0.08)
+    backend.reset(body=body, joint_angles_rad=q)
+    real_margin = StepExecutor.com_margin_m
+    executed = []
+    real_execute = StepExecutor.execute
+
+    def execute(self, *args, **kwargs):
+        out = real_execute(self, *args, **kwargs)
+        executed.append(out)
+        return out
+
+    def margin(self, state, leg, feet_in_world=None):
+        if len(executed) == 2 and feet_in_world is not None:  # in the third step's flight
+            return -0.02
+        return real_margin(self, state, leg, feet_in_world)
+
+    settles = []
+    real_settle = StepExecutor.settle
+
+    def settle(self, stance, *, duration_s, leg=0):
+        settles.append((backend.state().time_s, duration_s, np.array(stance)))
+        return real_settle(self, stance, duration_s=duration_s, leg=leg)
+
+    monkeypatch.setattr(StepExecutor, "execute", execute)
+    monkeypatch.setattr(StepExecutor, "com_margin_m", margin)
+    monkeypatch.setattr(StepExecutor, "settle", settle)
+    result = cross_terrain(backend, hm, (0.4, 0.0), config=CrossingConfig(executor=ExecutorConfig(settle_after_tip_s=settle_s)))
+    assert result.step_outcomes[2] == "tipping" and result.replans[:2] == ["start", "tipping"]
+    assert result.reached
+    if settle_s is None:
+        assert settles == []
+        assert executed[3].start_time_s == pytest.approx(executed[2].end_time_s)
+    else:
+        assert len(settles) == 1
+        t, duration, stance = settles[0]
+        assert t == pytest.approx(executed[2].end_time_s) and duration == settle_s
+        np.testing.assert_allclose(stance, measured_stance_of(executed[2].state), atol=1e-12)
+        assert executed[3].start_time_s == pytest.approx(executed[2].end_time_s + settle_s)
+
+
+def measured_stance_of(state):
+    from stack.walk.executor import measured_stance
+
+    return measured_stance(state)
