@@ -26,8 +26,6 @@ from stack.terrain.heightmap import Heightmap
 from stack.walk.executor import (
     OUTCOME_DONE,
     OUTCOME_FALL,
-    OUTCOME_NO_TOUCHDOWN,
-    OUTCOME_TIPPING,
     ExecutorConfig,
     StepExecutor,
     measured_stance,
@@ -379,15 +377,6 @@ def cross_terrain(
             pending_reason = o.outcome
             source.rejected(step)
             executor.hold()
-            settle_s = config.executor.settle_after_tip_s
-            if settle_s is not None and o.outcome in (OUTCOME_TIPPING, OUTCOME_NO_TOUCHDOWN):
-                # regain balance on the four feet before the replan (ExecutorConfig.settle_after_tip_s)
-                so = executor.settle(measured_stance(state, params), duration_s=settle_s, leg=step.leg)
-                state = so.state
-                if so.fell:
-                    status = "fall"
-                    fall_detail = so.fall_detail
-                    break
         expected_leg = next_leg(step.leg, config.safety.gait_order)
 
     sim_time = state.time_s - t_start

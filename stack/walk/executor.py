@@ -32,7 +32,6 @@ from stack.walk.step_trajectory import DEFAULT_LIFT_HEIGHT_M, StepTimingConfig, 
 __all__ = [
     "ExecutorConfig",
     "StepOutcome",
-    "SettleOutcome",
     "StepExecutor",
     "measured_stance",
     "OUTCOME_DONE",
@@ -130,12 +129,6 @@ class ExecutorConfig:
             0.005. ``None``: off. Rocks crossings, 20 starts without disturbances: truncated 17 ->
             18, modular 9 -> 14 of 20 reached; 15 with the disturbances: 5 -> 9 and 3 -> 9 of 15
             (margins 0 and 1 cm: 9 / 10 and 5 / 5 of 15).
-        settle_after_tip_s: *our addition*: after a caught tip (``"tipping"``) or a foot that found
-            no ground (``"no_touchdown"``) the body target moves, over this long [s], from the
-            measured pose to the balanced pose of the four feet (x-y at their centroid, rotation
-            from the hind/front and right/left centroids, height from the terrain) before the
-            crossing replans (:meth:`StepExecutor.settle`); ``None``: off (the next step's spline
-            starts at the measured pose).
         timing: appendix A's timing; walking defaults 0.15 m/s body, 0.5 m/s foot (the faster
             0.3 / 1.0 fell on flat ground: feet land 1-3 cm off, ``docs/walking.md``).
     """
@@ -160,7 +153,6 @@ class ExecutorConfig:
     body_guard: BodyGuardConfig | None = field(default_factory=BodyGuardConfig)
     tipping_margin_m: float | None = 0.005
     desired_joint_rates: bool = True
-    settle_after_tip_s: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("flight_controller", "bumpers", "rebase_integrators", "stance_feedforward", "desired_joint_rates"):
@@ -180,9 +172,6 @@ class ExecutorConfig:
         t = self.tipping_margin_m
         if t is not None and (isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t < 0):
             raise InvalidInputError("tipping_margin_m", "must be a finite number >= 0 [m] or None", t)
-        v = self.settle_after_tip_s
-        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0):
-            raise InvalidInputError("settle_after_tip_s", "must be a finite number > 0 [s] or None", v)
         for name in ("touchdown_extra_s", "touchdown_push_m", "max_step_time_s", "liftoff_wait_s", "lift_height_m", "load_transfer_s"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
@@ -222,21 +211,6 @@ class StepOutcome:
     liftoff_timeout: bool = False
     liftoff_com_margin_m: float = math.nan
     fall_detail: FallDetail | None = None
-
-
-@dataclass(frozen=True)
-class SettleOutcome:
-    """The end of :meth:`StepExecutor.settle`: the measured state, the backend times [s] and,
-    if the robot fell meanwhile, the fall (``None`` otherwise)."""
-
-    state: QuadrupedState
-    start_time_s: float
-    end_time_s: float
-    fall_detail: FallDetail | None = None
-
-    @property
-    def fell(self) -> bool:
-        return self.fall_detail is not None
 
 
 class StepExecutor:
@@ -505,75 +479,6 @@ class StepExecutor:
                            landed_in_world=landed, slowdown_ticks=slow_ticks, final_body=self.desired_body, state=state,
                            liftoff_wait_ticks=gate_ticks, liftoff_timeout=gate_timeout,
                            liftoff_com_margin_m=liftoff_margin, fall_detail=fall_detail)
-
-    def balanced_pose(self, stance: np.ndarray) -> BodyPose:
-        """The body pose that balances the robot on the four feet of ``stance`` [m]: x-y at the
-        feet's centroid, x axis from the hind to the front feet's centroid, y from the right to
-        the left feet's (orthonormalised), height from the terrain as in appendix A.2."""
-        s = np.asarray(stance, dtype=np.float64).reshape(4, 3)
-        x = 0.5 * (s[0] + s[1]) - 0.5 * (s[2] + s[3])  # FL, FR, HL, HR
-        y = 0.5 * (s[0] + s[2]) - 0.5 * (s[1] + s[3])
-        x /= max(1e-9, float(np.linalg.norm(x)))
-        y -= (y @ x) * x
-        y /= max(1e-9, float(np.linalg.norm(y)))
-        R = np.column_stack([x, y, np.cross(x, y)])
-        xy = s[:, :2].mean(axis=0)
-        ground = float(s[:, 2].mean()) - self.params.foot_radius_m
-        if self.heightmap is None:
-            z = ground + self.config.body_targets.nominal_body_height_m
-        else:
-            from stack.walk.body_targets import body_height_m
-
-            z = body_height_m(self.heightmap, xy, R, self.config.body_targets, fallback_ground_m=ground)
-        return BodyPose.from_rotation(np.array([xy[0], xy[1], z]), R)
-
-    def settle(self, stance: np.ndarray, *, duration_s: float, leg: int = 0) -> "SettleOutcome":
-        """Move the body target from the measured pose to :meth:`balanced_pose` of the measured
-        ``stance`` over ``duration_s`` [s] (smoothstep in position, slerp in rotation), all four
-        feet held on their measured positions, with the same controllers as a step's four-foot
-        phase (``ExecutorConfig.settle_after_tip_s``). ``leg``: the step that tipped (for the
-        fall's record). The next step's spline starts at the balanced pose, at rest."""
-        import time
-
-        from stack.dog.model import slerp_quaternion_xyzw
-
-        backend = self.backend
-        state = backend.state()
-        dt = backend.command_period_s
-        start = state.body
-        goal = self.balanced_pose(stance)
-        feet = np.asarray(stance, dtype=np.float64).reshape(4, 3)
-        ticks = max(1, int(round(float(duration_s) / dt)))
-        t0 = state.time_s
-        self._rebase = self.config.rebase_integrators
-        for k in range(1, ticks + 1):
-            c0 = time.perf_counter()
-            u = k / ticks
-            w = u * u * (3.0 - 2.0 * u)
-            position = (1.0 - w) * start.position_in_world + w * goal.position_in_world
-            body_des = BodyPose(position_in_world=position,
-                                quaternion_xyzw=slerp_quaternion_xyzw(start.quaternion_xyzw, goal.quaternion_xyzw, w))
-            q, body_cmd, flight_world, flight_body_cmd = self._command(body_des, feet, leg, False, 0.0)
-            ff = self._feedforward(state, leg, False, 0.0) if self.config.stance_feedforward else None
-            rates = None
-            if self.config.desired_joint_rates and self._q_prev is not None:
-                limit = self.params.velocity_limit_rad_s
-                rates = np.clip((q - self._q_prev) / dt, -limit, limit)
-            self._q_prev = q.copy()
-            command = JointCommand(joint_angles_rad=q, joint_rates_rad_s=rates, feedforward_torques_nm=ff)
-            self.control_time_s += time.perf_counter() - c0
-            state = backend.step(command)
-            c0 = time.perf_counter()
-            self._update_controllers(body_cmd, state, leg, False, flight_world, flight_body_cmd)
-            if self.recorder is not None:
-                self.recorder.record_tick(state=state, commanded_joint_angles_rad=q)
-            self.control_time_s += time.perf_counter() - c0
-            if state.fallen:
-                return SettleOutcome(state=state, start_time_s=t0, end_time_s=state.time_s,
-                                     fall_detail=self._fall_detail(state, leg, False, 0.0, body_cmd))
-        self.desired_body = goal
-        self._end_velocity = np.zeros(3)
-        return SettleOutcome(state=state, start_time_s=t0, end_time_s=state.time_s)
 
     def hold(self) -> None:
         """Forget the desired body (after a replan or an ended step the next step's spline starts
