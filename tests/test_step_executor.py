@@ -253,3 +253,39 @@ def test_no_desired_rates_when_switched_off():
     stance = measured_stance(backend.state())
     ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.0])
     assert backend.commands and all(c.joint_rates_rad_s is None for c in backend.commands)
+
+
+class BodyTargetRecorder(StepExecutor):
+    """The executor keeping each tick's body target (after the lean, before the guard and bumpers)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.body_targets: list[np.ndarray] = []
+
+    def _command(self, body_des, feet_des, leg, in_flight, flight_fraction):
+        self.body_targets.append(np.array(body_des.position_in_world))
+        return super()._command(body_des, feet_des, leg, in_flight, flight_fraction)
+
+
+def test_the_lean_stays_faded_while_the_foot_is_pressed_down_after_the_flight():
+    # the gate never opens (a 20 cm margin): the body target leans from B1' towards B1 for 0.3 s;
+    # the foothold is planned 5 mm above the ground, so after the planned flight the foot is
+    # pressed down for several ticks before it reports contact. The lean faded out over the
+    # flight and must not come back in those ticks (it did: a jump of |B1 - B1'| there, and one
+    # back at the next step's start)
+    backend = FakeQuadrupedBackend(FakeBackendConfig(body_mode="fixed"))
+    ex = BodyTargetRecorder(backend, flat(), config=ExecutorConfig(liftoff_com_margin_m=0.2, liftoff_wait_s=0.3))
+    stance = measured_stance(backend.state())
+    out = ex.execute(stance, FL, stance[FL] + [0.04, 0.0, 0.005])
+    assert out.outcome == OUTCOME_DONE and out.liftoff_timeout
+    traj = out.trajectory
+    ticks = round((out.end_time_s - out.start_time_s) / backend.command_period_s)
+    pressed = ticks - round(traj.duration_s / backend.command_period_s) - out.liftoff_wait_ticks
+    assert pressed >= 3  # ticks after the planned flight
+    lean = np.linalg.norm(traj.body_targets.b1.position_in_world[:2] - traj.body_targets.b1_prime.position_in_world[:2])
+    assert lean > 0.005
+    targets = np.array(ex.body_targets)
+    jumps = np.linalg.norm(np.diff(targets, axis=0), axis=1)
+    assert jumps.max() < 0.004  # the spline's and the lean's speeds, never a jump
+    # the last target is the trajectory's end, where the next step's spline starts
+    np.testing.assert_allclose(targets[-1], out.final_body.position_in_world, atol=1e-9)

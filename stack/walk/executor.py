@@ -376,7 +376,13 @@ class StepExecutor:
                 feet_des[:, 2] -= press
             body_position = cmd.body_position_in_world
             if leaning:
-                fade = 1.0 - float(traj.flight_fraction(tt)) if in_flight else 1.0
+                # the lean fades out over the flight and stays out once the planned flight is over
+                # (while the foot is pressed down for its contact): it is not in the trajectory the
+                # next step starts from
+                if tau >= traj.duration_s:
+                    fade = 0.0
+                else:
+                    fade = 1.0 - float(traj.flight_fraction(tt)) if in_flight else 1.0
                 body_position = body_position + fade * lean
             body_des = BodyPose._exact(body_position, cmd.body_quaternion_xyzw)
             fraction = 1.0 if drop is not None else (traj.flight_fraction(tt) if in_flight else 0.0)
