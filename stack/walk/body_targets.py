@@ -352,12 +352,18 @@ def box_underside_in_world(positions_xy: Any, rotations: Any, params: Any = PARA
     their world x-y [m] and their height relative to the body origin [m]. Roll and pitch count: a
     body pitched 0.2 rad nose-down lowers its front underside corners by ~3.4 cm. The one box
     geometry of the footstep planner's clearance check and the executor's height rule."""
-    length, width, height = params.body_size_m
     xy = np.asarray(positions_xy, dtype=np.float64)[:, :2]
     R = np.asarray(rotations, dtype=np.float64)
-    local = np.column_stack([_UNDERSIDE_GRID * np.array([0.5 * length, 0.5 * width]), np.full(len(_UNDERSIDE_GRID), -0.5 * height)])
-    offsets = np.einsum("nij,kj->nki", R, local)
+    offsets = np.einsum("nij,kj->nki", R, box_underside_in_body(params))
     return xy[:, None, :] + offsets[:, :, :2], offsets[:, :, 2]
+
+
+def box_underside_in_body(params: Any = PARAMETERS) -> np.ndarray:
+    """``(45, 3)`` the sample points of the body box's underside in the body frame [m]: a 9 x 5
+    grid over its footprint, at half the box's height below the body origin."""
+    length, width, height = params.body_size_m
+    return np.column_stack([_UNDERSIDE_GRID * np.array([0.5 * length, 0.5 * width]),
+                            np.full(len(_UNDERSIDE_GRID), -0.5 * height)])
 
 
 def _box_clearance_heights(heightmap: Heightmap, xy: np.ndarray, R: np.ndarray, clearance_m: float) -> np.ndarray:

@@ -51,12 +51,12 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from planners.footstep import FootstepPlan, FootstepPlannerConfig, plan_footsteps
-from stack.dog.kinematics import stance_ik
+from stack.dog.kinematics import _ik_leg_kernel, _scalar_constant_array
 from stack.dog.model import PARAMETERS, DogParameters
 from stack.errors import InvalidInputError
 from stack.terrain.heightmap import Heightmap
-from stack.walk.body_targets import BodyTargetConfig, body_heights_m, box_underside_in_world
-from stack.walk.stance import FL, FR, GAIT_ORDER, HL, HR, SafetyConfig, check_steps, support_legs, support_roles
+from stack.walk.body_targets import BodyTargetConfig, body_heights_m, box_underside_in_body
+from stack.walk.stance import FL, FR, GAIT_ORDER, HL, HR, SafetyConfig, support_legs, support_roles
 
 __all__ = [
     "FootholdConfig",
@@ -584,6 +584,128 @@ def _step_poses(s, leg, nxt, targets, support, roles, weights, margin, height, p
         feet[r + 2] = after
 
 
+@nb.njit(cache=True)
+def _height_kernel(H, res, ox, oy, x, y, outside):  # pragma: no cover - compiled
+    """:meth:`Heightmap.height_at` of one point (the same arithmetic: exact on the triangulated
+    surface), ``outside`` off the grid."""
+    ny, nx = H.shape
+    fx = (x - ox) / res
+    fy = (y - oy) / res
+    if not (fx >= 0.0 and fx <= nx - 1 and fy >= 0.0 and fy <= ny - 1):
+        return outside
+    ix = min(int(math.floor(fx)), nx - 2)
+    iy = min(int(math.floor(fy)), ny - 2)
+    tx = fx - ix
+    ty = fy - iy
+    h00 = H[iy, ix]
+    h10 = H[iy, ix + 1]
+    h01 = H[iy + 1, ix]
+    h11 = H[iy + 1, ix + 1]
+    if tx + ty <= 1.0:
+        return h00 + tx * (h10 - h00) + ty * (h01 - h00)
+    return h11 + (1.0 - tx) * (h01 - h11) + (1.0 - ty) * (h10 - h11)
+
+
+@nb.njit(cache=True)
+def _step_over_kernel(H, res, ox, oy, liftoff, targets, u, radius, limit, out):  # pragma: no cover - compiled
+    """:meth:`LittleDogFootstepModel._step_over_ok`: ``out[k]`` whether the terrain sampled at the
+    fractions ``u`` of the x-y segment from ``liftoff`` to ``targets[k]`` rises at most ``limit``
+    above the higher foot centre's ground (``radius`` below it)."""
+    lx, ly = liftoff[0], liftoff[1]
+    for k in range(targets.shape[0]):
+        dx = targets[k, 0] - lx
+        dy = targets[k, 1] - ly
+        top_h = -math.inf
+        for j in range(u.shape[0]):
+            h = _height_kernel(H, res, ox, oy, lx + u[j] * dx, ly + u[j] * dy, math.inf)
+            if h > top_h:
+                top_h = h
+        top = max(liftoff[2], targets[k, 2]) - radius
+        out[k] = top_h - top <= limit
+
+
+@nb.njit(cache=True)
+def _body_clear_kernel(H, res, ox, oy, pos, rot, local, clearance, out):  # pragma: no cover - compiled
+    """:meth:`LittleDogFootstepModel._body_clear`: ``out[n]`` whether the box underside's sample
+    points ``local (P, 3)`` (body frame) at pose ``n`` clear the terrain by ``clearance``."""
+    for n in range(pos.shape[0]):
+        low = math.inf
+        for k in range(local.shape[0]):
+            a, b, c = local[k, 0], local[k, 1], local[k, 2]
+            o0 = rot[n, 0, 0] * a + rot[n, 0, 1] * b + rot[n, 0, 2] * c
+            o1 = rot[n, 1, 0] * a + rot[n, 1, 1] * b + rot[n, 1, 2] * c
+            o2 = rot[n, 2, 0] * a + rot[n, 2, 1] * b + rot[n, 2, 2] * c
+            h = _height_kernel(H, res, ox, oy, pos[n, 0] + o0, pos[n, 1] + o1, -math.inf)
+            v = pos[n, 2] + o2 - h
+            if v < low or v != v:  # NaN propagates, as in numpy's min
+                low = v
+                if v != v:
+                    break
+        out[n] = low >= clearance
+
+
+@nb.njit(cache=True)
+def _reach_kernel(C, hips, pos, rot, feet, margin, out):  # pragma: no cover - compiled
+    """:meth:`LittleDogFootstepModel._reachable`: ``out[n]`` whether all four legs reach their
+    feet ``feet[n] (4, 3)`` (world) from the body pose ``pos[n], rot[n]``, and with ``margin > 0``
+    also every foot pushed ``margin`` farther from its hip (the closed-form IK of
+    :func:`stack.dog.kinematics.stance_ik`, one leg at a time)."""
+    for n in range(pos.shape[0]):
+        ok = True
+        for i in range(4):
+            d0 = feet[n, i, 0] - pos[n, 0]
+            d1 = feet[n, i, 1] - pos[n, 1]
+            d2 = feet[n, i, 2] - pos[n, 2]
+            b0 = rot[n, 0, 0] * d0 + rot[n, 1, 0] * d1 + rot[n, 2, 0] * d2
+            b1 = rot[n, 0, 1] * d0 + rot[n, 1, 1] * d1 + rot[n, 2, 1] * d2
+            b2 = rot[n, 0, 2] * d0 + rot[n, 1, 2] * d1 + rot[n, 2, 2] * d2
+            if _ik_leg_kernel(C[i], b0, b1, b2)[3] != 0:
+                ok = False
+                break
+            if margin > 0.0:
+                o0 = b0 - hips[i, 0]
+                o1 = b1 - hips[i, 1]
+                o2 = b2 - hips[i, 2]
+                norm = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+                if _ik_leg_kernel(C[i], b0 + margin * o0 / norm, b1 + margin * o1 / norm,
+                                  b2 + margin * o2 / norm)[3] != 0:
+                    ok = False
+                    break
+        out[n] = ok
+
+
+@nb.njit(cache=True)
+def _incircle_kernel(p, ia, ib, ic):  # pragma: no cover - compiled
+    """:func:`stack.walk.stance.incircle_radius` of the x-y triangle ``p[ia], p[ib], p[ic]``."""
+    ax, ay, bx, by, cx, cy = p[ia, 0], p[ia, 1], p[ib, 0], p[ib, 1], p[ic, 0], p[ic, 1]
+    cross = (bx - ax) * (cy - ay) - (by - ay) * (cx - ax)
+    perimeter = (math.sqrt((bx - ax) * (bx - ax) + (by - ay) * (by - ay))
+                 + math.sqrt((cx - bx) * (cx - bx) + (cy - by) * (cy - by))
+                 + math.sqrt((ax - cx) * (ax - cx) + (ay - cy) * (ay - cy)))
+    return abs(cross) / perimeter if perimeter > 0.0 else 0.0
+
+
+@nb.njit(cache=True)
+def _distance_kernel(p, i, j):  # pragma: no cover - compiled
+    dx, dy, dz = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1], p[i, 2] - p[j, 2]
+    return math.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@nb.njit(cache=True)
+def _safety_kernel(s, leg, nxt, targets, support, min_incircle, max_diagonal, out):  # pragma: no cover - compiled
+    """:func:`stack.walk.stance.check_steps` ``["safe"]`` of one stance ``s (4, 3)``, flight leg
+    ``leg`` and ``K`` targets (``nxt``: the gait's next leg; the diagonals FL-HR and FR-HL)."""
+    sup = support[leg]
+    sup2 = support[nxt]
+    incircle = _incircle_kernel(s, sup[0], sup[1], sup[2])
+    after = s.copy()
+    for k in range(targets.shape[0]):
+        after[leg, 0], after[leg, 1], after[leg, 2] = targets[k, 0], targets[k, 1], targets[k, 2]
+        next_incircle = _incircle_kernel(after, sup2[0], sup2[1], sup2[2])
+        diagonal = max(_distance_kernel(after, 0, 3), _distance_kernel(after, 1, 2))
+        out[k] = incircle >= min_incircle and next_incircle >= min_incircle and diagonal <= max_diagonal
+
+
 #: The poses :func:`nominal_body_poses` returns, in the order of the rows of one target.
 POSE_NAMES = ("touchdown", "rest", "next_lift_off")
 
@@ -698,6 +820,13 @@ class LittleDogFootstepModel:
         self._hips = np.array([[sx * params.hip_roll_x_m, sy * params.hip_roll_y_m, 0.0] for sx, sy in _LEG_SIGNS])
         self._xs = heightmap.x_m
         self._ys = heightmap.y_m
+        # the compiled checks' inputs: the grid, the step-over samples (every 5 mm over up to
+        # 0.3 m), the box underside's points, the IK constants
+        self._heights = np.ascontiguousarray(heightmap.heights_m, dtype=np.float64)
+        self._x0, self._y0 = float(self._x0), float(self._y0)
+        self._step_over_u = np.linspace(0.0, 1.0, 1 + int(math.ceil(0.3 / 0.005)))
+        self._underside_in_body = np.ascontiguousarray(box_underside_in_body(params), dtype=np.float64)
+        self._ik_constants = _scalar_constant_array(params)
         # compile (or load from numba's cache) the pose kernel now, not inside the first plan
         dummy = np.column_stack([_LEG_SIGNS * np.array([0.0667, 0.0735]), np.zeros(4)])
         _all_poses(dummy, 0, dummy[:1].copy(), config)
@@ -757,37 +886,36 @@ class LittleDogFootstepModel:
 
     def _reachable(self, pos: np.ndarray, rot: np.ndarray, feet: np.ndarray) -> np.ndarray:
         """``(N,)``: all four legs reach their feet at the body poses, also with every foot pushed
-        ``reach_margin_m`` farther from its hip (one :func:`stance_ik` call for both)."""
-        margin = self.config.reach_margin_m
-        if margin <= 0.0:
-            return stance_ik(pos, rot, feet, self.params).all_reachable
-        n = pos.shape[0]
-        in_body = np.einsum("nji,nkj->nki", rot, feet - pos[:, None, :])
-        out = in_body - self._hips
-        out = in_body + margin * out / np.linalg.norm(out, axis=-1, keepdims=True)
-        zeros = np.zeros((n, 3))
-        eye = np.broadcast_to(np.eye(3), (n, 3, 3))
-        r = stance_ik(np.concatenate([pos, zeros]), np.concatenate([rot, eye]), np.concatenate([feet, out]),
-                      self.params).all_reachable
-        return r[:n] & r[n:]
+        ``reach_margin_m`` farther from its hip (the IK of :func:`~stack.dog.kinematics.stance_ik`)."""
+        return self._reachable_with(pos, rot, feet, float(self.config.reach_margin_m))
+
+    def _reachable_with(self, pos: np.ndarray, rot: np.ndarray, feet: np.ndarray, margin_m: float) -> np.ndarray:
+        """``(N,)`` :meth:`_reachable` with the push ``margin_m`` [m] (0: plain reachability), one
+        compiled pass (the closed-form IK of :func:`stack.dog.kinematics.stance_ik`)."""
+        out = np.empty(pos.shape[0], dtype=np.bool_)
+        _reach_kernel(self._ik_constants, self._hips, np.ascontiguousarray(pos, dtype=np.float64),
+                      np.ascontiguousarray(rot, dtype=np.float64), np.ascontiguousarray(feet, dtype=np.float64),
+                      float(margin_m), out)
+        return out
 
     def _step_over_ok(self, liftoff: np.ndarray, targets: np.ndarray) -> np.ndarray:
         """``(K,)``: the terrain between lift-off and each target (sampled every 5 mm along the
         x-y segment) rises at most ``max_step_over_m`` above the higher of the two foot centres'
         ground (the flight foot has to swing over it, appendix A.2's convex hull)."""
-        r = self.params.foot_radius_m
-        u = np.linspace(0.0, 1.0, 1 + int(math.ceil(0.3 / 0.005)))
-        xy = liftoff[None, None, :2] + u[None, :, None] * (targets[:, None, :2] - liftoff[None, None, :2])
-        h = self.heightmap.height_at(xy, outside=np.inf)
-        top = np.maximum(liftoff[2], targets[:, 2]) - r
-        return np.max(h, axis=1) - top <= self.config.max_step_over_m
+        out = np.empty(targets.shape[0], dtype=np.bool_)
+        _step_over_kernel(self._heights, self._res, self._x0, self._y0, np.ascontiguousarray(liftoff, dtype=np.float64),
+                          np.ascontiguousarray(targets, dtype=np.float64), self._step_over_u,
+                          float(self.params.foot_radius_m), float(self.config.max_step_over_m), out)
+        return out
 
     def _body_clear(self, pos: np.ndarray, rot: np.ndarray) -> np.ndarray:
         """``(N,)``: the body box's underside at the nominal poses (roll and pitch included)
         clears the terrain under its footprint (a 9 x 5 grid) by ``min_body_clearance_m``."""
-        under, dz = box_underside_in_world(pos, rot, self.params)
-        h = self.heightmap.height_at(under, outside=-np.inf)
-        return np.min(pos[:, None, 2] + dz - h, axis=1) >= self.config.min_body_clearance_m
+        out = np.empty(pos.shape[0], dtype=np.bool_)
+        _body_clear_kernel(self._heights, self._res, self._x0, self._y0, np.ascontiguousarray(pos, dtype=np.float64),
+                           np.ascontiguousarray(rot, dtype=np.float64), self._underside_in_body,
+                           float(self.config.min_body_clearance_m), out)
+        return out
 
     def _evaluate(self, s: np.ndarray, leg: int):
         cfg = self.config
@@ -831,7 +959,10 @@ class LittleDogFootstepModel:
         separation = sep >= cfg.min_foot_separation_m
         separation[-1] = True
         safe_targets = np.where(foothold[:, None], targets, s[leg][None])
-        safety = check_steps(s, leg, safe_targets, cfg.safety)["safe"]
+        safety = np.empty(k, dtype=np.bool_)
+        gait = cfg.safety.gait_order
+        _safety_kernel(np.ascontiguousarray(s), leg, gait[(gait.index(leg) + 1) % 4], np.ascontiguousarray(safe_targets),
+                       _SUPPORT, float(cfg.safety.min_incircle_radius_m), float(cfg.safety.max_diagonal_distance_m), safety)
         step_over = np.ones(k, dtype=bool)
         if cfg.max_step_over_m is not None:
             step_over = self._step_over_ok(s[leg], targets) | ~foothold
@@ -848,7 +979,7 @@ class LittleDogFootstepModel:
                     # the lift-off from the stance the robot stands in needs no slack: it is the
                     # next body move, not a prediction (a replan from a stretched measured stance
                     # otherwise found no step at all)
-                    reach[0] = bool(stance_ik(pos[:1], rot[:1], feet[:1], self.params).all_reachable[0])
+                    reach[0] = bool(self._reachable_with(pos[:1], rot[:1], feet[:1], 0.0)[0])
                 if reach[0]:
                     ik[cand] = reach[1:].reshape(-1, 3).all(axis=1)
                 if cfg.min_body_clearance_m is None:
