@@ -103,3 +103,18 @@ def test_compiled_safety_rules_give_check_steps_verdicts() -> None:
         agree[0] += int(want.sum())
         agree[1] += int((~want).sum())
     assert agree[0] > 1000 and agree[1] > 1000
+
+
+def test_compiled_stance_frames_give_numpy_means_and_yaw() -> None:
+    from stack.walk.footholds import _FRONT, _HIND, stance_frames
+
+    rng = np.random.default_rng(11)
+    s = rng.normal(0.0, 0.2, (5000, 4, 3))
+    origin, yaw = stance_frames(s)
+    d = s[..., _FRONT, :2].mean(axis=-2) - s[..., _HIND, :2].mean(axis=-2)
+    np.testing.assert_array_equal(origin, s[..., :, :2].mean(axis=-2))
+    np.testing.assert_array_equal(yaw, np.arctan2(d[..., 1], d[..., 0]))
+    o1, y1 = stance_frames(s[3])
+    assert o1.shape == (2,) and np.shape(y1) == ()
+    np.testing.assert_array_equal(o1, origin[3])
+    assert float(y1) == float(yaw[3])

@@ -125,7 +125,12 @@ class CrossingConfig:
         footholds: the footstep model's terrain and action settings.
         planner: the footstep planner's search settings; weight 3 (with the planning margins and
             the lateral footprint cost, weight 2 ran into the 2 s limit from every modular-rocks
-            start; weight 3 plans them in 0.3-1.1 s).
+            start; weight 3 plans them in 0.3-1.1 s). A search ends after 6000 expansions
+            (``max_expansions``), a budget of work, so that the same seed gives the same crossing
+            on any machine and under any load; the 30 s wall-clock limit is only a backstop (the
+            5 s limit before cut searches at ~2000 to ~10 000 expansions, by the machine's speed and
+            load). In rocks crossings the plans found took up to ~3000 expansions, and a search
+            that has not found one by then rarely does (``docs/walking.md``).
         executor: step execution and controllers.
         recovery_incircle_radius_m: *our addition*: when neither the planning rules nor the
             monitor's find a plan from the measured stance (after a caught tip or a slip the feet
@@ -150,7 +155,8 @@ class CrossingConfig:
                                                                          max_diagonal_distance_m=0.33))
     plan_reach_margin_m: float = 0.01
     footholds: FootholdConfig = field(default_factory=FootholdConfig)
-    planner: FootstepPlannerConfig = field(default_factory=lambda: FootstepPlannerConfig(weight=3.0, time_limit_s=5.0))
+    planner: FootstepPlannerConfig = field(default_factory=lambda: FootstepPlannerConfig(
+        weight=3.0, time_limit_s=30.0, max_expansions=6000))
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     recovery_incircle_radius_m: float | None = 0.03
     recovery_steps: int = 2

@@ -451,9 +451,24 @@ def stance_frames(stances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Stance frames of ``(..., 4, 3)`` stances: origin ``(..., 2)`` (the feet's x-y centroid)
     and yaw ``(...)`` [rad] (hind feet's centroid -> front feet's)."""
     s = np.asarray(stances, dtype=np.float64)
-    origin = s[..., :, :2].mean(axis=-2)
-    d = s[..., _FRONT, :2].mean(axis=-2) - s[..., _HIND, :2].mean(axis=-2)
-    return origin, np.arctan2(d[..., 1], d[..., 0])
+    if s.shape[-2:] != (4, 3) and s.shape[-2:] != (4, 2):
+        raise InvalidInputError("stances", "must have shape (..., 4, 3) or (..., 4, 2) [m]", s.shape)
+    flat = np.ascontiguousarray(s.reshape(-1, 4, s.shape[-1]))
+    origin = np.empty((flat.shape[0], 2))
+    yaw = np.empty(flat.shape[0])
+    _stance_frames_kernel(flat, origin, yaw)
+    return origin.reshape(*s.shape[:-2], 2), yaw.reshape(s.shape[:-2])
+
+
+@nb.njit(cache=True)
+def _stance_frames_kernel(s, origin, yaw):  # pragma: no cover - compiled
+    """:func:`stance_frames` of ``(N, 4, >=2)`` stances, numpy's means in numpy's order."""
+    for n in range(s.shape[0]):
+        origin[n, 0] = (s[n, 0, 0] + s[n, 1, 0] + s[n, 2, 0] + s[n, 3, 0]) / 4.0
+        origin[n, 1] = (s[n, 0, 1] + s[n, 1, 1] + s[n, 2, 1] + s[n, 3, 1]) / 4.0
+        dx = (s[n, 0, 0] + s[n, 1, 0]) / 2.0 - (s[n, 2, 0] + s[n, 3, 0]) / 2.0  # FL, FR - HL, HR
+        dy = (s[n, 0, 1] + s[n, 1, 1]) / 2.0 - (s[n, 2, 1] + s[n, 3, 1]) / 2.0
+        yaw[n] = math.atan2(dy, dx)
 
 
 def _body_rotations(stances: np.ndarray) -> np.ndarray:
