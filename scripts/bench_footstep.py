@@ -10,8 +10,12 @@ search starts from every leg, the gait's next one first). Prints,
 per query, planning time, expansions, steps (in place), strides and cost, and per terrain the
 median and worst planning time.
 
+``--crossing-settings``: the model and search settings a crossing plans with
+(``stack.walk.crossing.CrossingConfig``: the planning margins, weight 3, the 6000-expansion
+budget) instead of the planner's own defaults; the standing footprint of the crossings.
+
 Usage: ``python scripts/bench_footstep.py [--terrains flat modular_rocks] [--weight 2]
-[--repeats 3] [--quick]``.
+[--repeats 3] [--crossing-settings] [--quick]``.
 """
 
 from __future__ import annotations
@@ -51,6 +55,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=3, help="best of this many runs per query")
     parser.add_argument("--slip", type=float, default=0.02, help="foot perturbation of the replans [m]")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--crossing-settings", action="store_true",
+                        help="plan as a crossing does (CrossingConfig's margins, weight and budget)")
     parser.add_argument("--quick", action="store_true", help="one terrain, one start, one run (smoke test)")
     args = parser.parse_args(argv)
     if args.quick:
@@ -59,17 +65,34 @@ def main(argv: list[str] | None = None) -> None:
     print(f"footstep planner benchmark -- {cpu_name()}; weight {args.weight}, time limit {args.time_limit} s, "
           f"best of {args.repeats}")
     planner = FootstepPlannerConfig(weight=args.weight, time_limit_s=args.time_limit)
+    footholds = FootholdConfig()
+    goal_radius_m = 0.05
+    half_width_m = None
+    if args.crossing_settings:
+        from dataclasses import replace
+
+        from stack.walk.crossing import CrossingConfig
+
+        crossing = CrossingConfig()
+        planner = crossing.planner
+        footholds = replace(crossing.footholds, safety=crossing.plan_safety, reach_margin_m=crossing.plan_reach_margin_m)
+        goal_radius_m = crossing.goal_radius_m * crossing.plan_goal_fraction
+        half_width_m = crossing.footholds.nominal_half_width_m
+        print(f"crossing settings: weight {planner.weight}, {planner.max_expansions} expansions, "
+              f"backstop {planner.time_limit_s} s")
     rng = np.random.default_rng(args.seed)
     for name in args.terrains:
         hm = load_registered_heightmap(name)
         x0, y0, x1, y1 = hm.bounds_in_world
         goal = (min(2.1, x1 - 0.25), 0.5 * (y0 + y1))
         t0 = time.perf_counter()
-        model = LittleDogFootstepModel(hm, goal, goal_radius_m=0.05, config=FootholdConfig())
+        model = LittleDogFootstepModel(hm, goal, goal_radius_m=goal_radius_m, config=footholds)
+        stand = (lambda xy: standing_stance(hm, xy)) if half_width_m is None else \
+            (lambda xy: standing_stance(hm, xy, half_width_m=half_width_m))
         build_s = time.perf_counter() - t0
         # warm-up: loads the compiled kernels (first use in a process)
         t0 = time.perf_counter()
-        plan_crossing(hm, standing_stance(hm, (args.start_x[0], args.start_y[0])), goal, model=model,
+        plan_crossing(hm, stand((args.start_x[0], args.start_y[0])), goal, model=model,
                       planner_config=FootstepPlannerConfig(max_expansions=1))
         warm_s = time.perf_counter() - t0
         print(f"\n{name}: {hm.summary()}\n  goal ({goal[0]:.2f}, {goal[1]:.3f}); foothold map {build_s * 1e3:.0f} ms "
@@ -77,7 +100,7 @@ def main(argv: list[str] | None = None) -> None:
         times, replan_times = [], []
         for sx in args.start_x:
             for sy in args.start_y:
-                start = standing_stance(hm, (sx, sy))
+                start = stand((sx, sy))
                 best = None
                 for _ in range(args.repeats):
                     plan = plan_crossing(hm, start, goal, model=model, planner_config=planner)

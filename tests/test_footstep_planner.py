@@ -548,3 +548,7 @@ def test_bench_script_quick():
                           capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "found" in proc.stdout and "crossing median" in proc.stdout
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "bench_footstep.py"), "--quick", "--crossing-settings"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "crossing settings: weight 3.0, 6000 expansions" in proc.stdout and "found" in proc.stdout

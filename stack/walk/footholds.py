@@ -721,6 +721,57 @@ def _safety_kernel(s, leg, nxt, targets, support, min_incircle, max_diagonal, ou
         out[k] = incircle >= min_incircle and next_incircle >= min_incircle and diagonal <= max_diagonal
 
 
+@nb.njit(cache=True)
+def _candidate_cells_kernel(ox, oy, c, sn, local, x0, y0, res, snap, snap_cost, cells, costs):  # pragma: no cover - compiled
+    """The distinct foothold cells of the displacements ``local (D, 2)`` (stance frame at
+    ``(ox, oy)``, yaw cosine / sine ``c``, ``sn``): each displacement's nearest grid point snapped
+    to its foothold (``snap``, -1: none), in displacement order, the first displacement reaching a
+    cell keeping its snap cost. Fills ``cells``, ``costs``; returns how many."""
+    ny, nx = snap.shape
+    n = 0
+    for d in range(local.shape[0]):
+        px = ox + c * local[d, 0] - sn * local[d, 1]
+        py = oy + sn * local[d, 0] + c * local[d, 1]
+        ix = int(np.rint((px - x0) / res))
+        iy = int(np.rint((py - y0) / res))
+        if ix < 0 or ix >= nx or iy < 0 or iy >= ny:
+            continue
+        cell = snap[iy, ix]
+        if cell < 0:
+            continue
+        seen = False
+        for j in range(n):
+            if cells[j] == cell:
+                seen = True
+                break
+        if seen:
+            continue
+        cells[n] = cell
+        costs[n] = snap_cost[iy, ix]
+        n += 1
+    return n
+
+
+@nb.njit(cache=True)
+def _heading_cost_kernel(s, leg, targets, gx, gy, weight, fade_m, costs):  # pragma: no cover - compiled
+    """Adds the heading cost to ``costs[k]``: ``weight`` times the stance frame's yaw after the step
+    to ``targets[k]`` away from the bearing to the goal ``(gx, gy)`` [rad], faded in over the
+    last ``fade_m`` to the goal (numpy's arithmetic of :meth:`LittleDogFootstepModel._evaluate`)."""
+    after = s.copy()
+    for k in range(targets.shape[0]):
+        after[leg, 0], after[leg, 1], after[leg, 2] = targets[k, 0], targets[k, 1], targets[k, 2]
+        ox = (after[0, 0] + after[1, 0] + after[2, 0] + after[3, 0]) / 4.0
+        oy = (after[0, 1] + after[1, 1] + after[2, 1] + after[3, 1]) / 4.0
+        dx = (after[0, 0] + after[1, 0]) / 2.0 - (after[2, 0] + after[3, 0]) / 2.0
+        dy = (after[0, 1] + after[1, 1]) / 2.0 - (after[2, 1] + after[3, 1]) / 2.0
+        tx = gx - ox
+        ty = gy - oy
+        dist = math.hypot(tx, ty)
+        a = math.atan2(dy, dx) - math.atan2(ty, tx)
+        off = abs(math.atan2(math.sin(a), math.cos(a)))
+        costs[k] = costs[k] + weight * off * min(1.0, dist / fade_m)
+
+
 #: The poses :func:`nominal_body_poses` returns, in the order of the rows of one target.
 POSE_NAMES = ("touchdown", "rest", "next_lift_off")
 
@@ -842,6 +893,11 @@ class LittleDogFootstepModel:
         self._step_over_u = np.linspace(0.0, 1.0, 1 + int(math.ceil(0.3 / 0.005)))
         self._underside_in_body = np.ascontiguousarray(box_underside_in_body(params), dtype=np.float64)
         self._ik_constants = _scalar_constant_array(params)
+        self._snap = np.ascontiguousarray(self.map.snap, dtype=np.int64)
+        self._snap_cost = np.ascontiguousarray(self.map.snap_cost, dtype=np.float64)
+        self._local_displacements = tuple(
+            np.ascontiguousarray(_LEG_SIGNS[leg] * np.array([config.nominal_half_length_m, config.nominal_half_width_m])
+                                 + self._displacements) for leg in range(4))
         # compile (or load from numba's cache) the pose kernel now, not inside the first plan
         dummy = np.column_stack([_LEG_SIGNS * np.array([0.0667, 0.0735]), np.zeros(4)])
         _all_poses(dummy, 0, dummy[:1].copy(), config)
@@ -936,21 +992,15 @@ class LittleDogFootstepModel:
         cfg = self.config
         origin, yaw = stance_frames(s)
         c, sn = math.cos(float(yaw)), math.sin(float(yaw))
-        local = _LEG_SIGNS[leg] * np.array([cfg.nominal_half_length_m, cfg.nominal_half_width_m]) + self._displacements
-        px = origin[0] + c * local[:, 0] - sn * local[:, 1]
-        py = origin[1] + sn * local[:, 0] + c * local[:, 1]
-        ny, nx = self.map.valid.shape
-        ix = np.rint((px - self._x0) / self._res).astype(np.int64)
-        iy = np.rint((py - self._y0) / self._res).astype(np.int64)
-        on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-        snapped = np.where(on, self.map.snap[np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1)], -1)
-        snap_cost = np.where(snapped >= 0, self.map.snap_cost[np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1)], np.inf)
+        nx = self.map.valid.shape[1]
         # distinct footholds, in displacement order (the first displacement reaching each keeps
         # its snap cost)
-        ok = np.flatnonzero(snapped >= 0)
-        _, first = np.unique(snapped[ok], return_index=True)
-        pick = ok[np.sort(first)]
-        cells = snapped[pick]
+        local = self._local_displacements[leg]
+        cells = np.empty(local.shape[0], dtype=np.int64)
+        cell_costs = np.empty(local.shape[0])
+        n = _candidate_cells_kernel(float(origin[0]), float(origin[1]), c, sn, local, self._x0, self._y0, self._res,
+                                    self._snap, self._snap_cost, cells, cell_costs)
+        cells = cells[:n]
         tx = self._xs[cells % nx]
         ty = self._ys[cells // nx]
         txy = np.column_stack([tx, ty])
@@ -960,7 +1010,7 @@ class LittleDogFootstepModel:
             tz[todo] = resting_heights(self.heightmap, txy[todo], self.params.foot_radius_m)
             self._z_cache.flat[cells[todo]] = tz[todo]
         targets = np.vstack([np.column_stack([txy, tz]), s[leg][None]])
-        costs = np.concatenate([snap_cost[pick], [0.0]])
+        costs = np.concatenate([cell_costs[:n], [0.0]])
         if cfg.lateral_cost > 0.0:
             # keep the footprint's width: sideways distance of the foothold from the leg's nominal
             # line in the stance frame (the step in place pays for where the foot already is)
@@ -1005,13 +1055,9 @@ class LittleDogFootstepModel:
                     clear[cand] = ok[1:].reshape(-1, 3)[:, :2].all(axis=1)
         valid = foothold & separation & safety & step_over & ik & clear
         if cfg.heading_cost > 0.0:
-            after = np.repeat(s[None], k, axis=0)
-            after[:, leg] = targets
-            c_after, yaw_after = stance_frames(after)
-            to_goal = self.goal_xy - c_after
-            dist = np.hypot(to_goal[:, 0], to_goal[:, 1])
-            off = np.abs(np.angle(np.exp(1j * (yaw_after - np.arctan2(to_goal[:, 1], to_goal[:, 0])))))
-            costs = costs + cfg.heading_cost * off * np.minimum(1.0, dist / _HEADING_FADE_M)
+            costs = np.ascontiguousarray(costs, dtype=np.float64)
+            _heading_cost_kernel(np.ascontiguousarray(s), leg, np.ascontiguousarray(targets), float(self.goal_xy[0]),
+                                 float(self.goal_xy[1]), float(cfg.heading_cost), _HEADING_FADE_M, costs)
         costs = np.where(valid, costs, np.inf)
         checks = {"foothold": foothold, "separation": separation, "safety": safety, "step_over": step_over,
                   "ik": ik, "body_clearance": clear}
