@@ -62,8 +62,6 @@ def main(argv: list[str] | None = None) -> None:
     if args.quick:
         args.terrains, args.start_x, args.start_y, args.repeats = ["flat"], [0.3], [0.305], 1
 
-    print(f"footstep planner benchmark -- {cpu_name()}; weight {args.weight}, time limit {args.time_limit} s, "
-          f"best of {args.repeats}")
     planner = FootstepPlannerConfig(weight=args.weight, time_limit_s=args.time_limit)
     footholds = FootholdConfig()
     goal_radius_m = 0.05
@@ -80,6 +78,8 @@ def main(argv: list[str] | None = None) -> None:
         half_width_m = crossing.footholds.nominal_half_width_m
         print(f"crossing settings: weight {planner.weight}, {planner.max_expansions} expansions, "
               f"backstop {planner.time_limit_s} s")
+    print(f"footstep planner benchmark -- {cpu_name()}; weight {planner.weight}, time limit {planner.time_limit_s} s, "
+          f"{planner.max_expansions} expansions, best of {args.repeats}")
     rng = np.random.default_rng(args.seed)
     for name in args.terrains:
         hm = load_registered_heightmap(name)
