@@ -154,6 +154,29 @@ def _closest_on_triangle(px, py, pz, ax, ay, az, bx, by, bz, cx, cy, cz):
     return ax + abx * v + acx * w, ay + aby * v + acy * w, az + abz * v + acz * w
 
 
+@nb.njit(cache=True, inline="always")
+def surface_height_kernel(H, res, ox, oy, x, y, outside):  # pragma: no cover - compiled
+    """:meth:`Heightmap.height_at` of one point ``(x, y)`` [m] on the grid ``H`` (resolution
+    ``res``, origin ``(ox, oy)``), compiled, with the same arithmetic: exact on the triangulated
+    surface; ``outside`` off the grid."""
+    ny, nx = H.shape
+    fx = (x - ox) / res
+    fy = (y - oy) / res
+    if not (fx >= 0.0 and fx <= nx - 1 and fy >= 0.0 and fy <= ny - 1):
+        return outside
+    ix = min(int(math.floor(fx)), nx - 2)
+    iy = min(int(math.floor(fy)), ny - 2)
+    tx = fx - ix
+    ty = fy - iy
+    h00 = H[iy, ix]
+    h10 = H[iy, ix + 1]
+    h01 = H[iy + 1, ix]
+    h11 = H[iy + 1, ix + 1]
+    if tx + ty <= 1.0:
+        return h00 + tx * (h10 - h00) + ty * (h01 - h00)
+    return h11 + (1.0 - tx) * (h01 - h11) + (1.0 - ty) * (h10 - h11)
+
+
 @nb.njit(cache=True)
 def _closest_points_kernel(H, res, ox, oy, centers, radii, bound):
     ny, nx = H.shape
@@ -167,18 +190,7 @@ def _closest_points_kernel(H, res, ox, oy, centers, radii, bound):
         best = np.inf
         bx_, by_, bz_ = np.nan, np.nan, np.nan
         if fx >= 0.0 and fx <= nx - 1 and fy >= 0.0 and fy <= ny - 1:
-            ix = min(int(math.floor(fx)), nx - 2)
-            iy = min(int(math.floor(fy)), ny - 2)
-            tx = fx - ix
-            ty = fy - iy
-            h00 = H[iy, ix]
-            h10 = H[iy, ix + 1]
-            h01 = H[iy + 1, ix]
-            h11 = H[iy + 1, ix + 1]
-            if tx + ty <= 1.0:
-                h = h00 + tx * (h10 - h00) + ty * (h01 - h00)
-            else:
-                h = h11 + (1.0 - tx) * (h01 - h11) + (1.0 - ty) * (h10 - h11)
+            h = surface_height_kernel(H, res, ox, oy, px, py, np.nan)
             inside[i] = pz < h
             vertical = abs(pz - h)
             best = vertical * vertical

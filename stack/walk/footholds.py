@@ -55,6 +55,7 @@ from stack.dog.kinematics import _ik_leg_kernel, _scalar_constant_array
 from stack.dog.model import PARAMETERS, DogParameters
 from stack.errors import InvalidInputError
 from stack.terrain.heightmap import Heightmap
+from stack.terrain.queries import surface_height_kernel
 from stack.walk.body_targets import BodyTargetConfig, body_heights_m, box_underside_in_body
 from stack.walk.stance import FL, FR, GAIT_ORDER, HL, HR, SafetyConfig, support_legs, support_roles
 
@@ -600,28 +601,6 @@ def _step_poses(s, leg, nxt, targets, support, roles, weights, margin, height, p
 
 
 @nb.njit(cache=True)
-def _height_kernel(H, res, ox, oy, x, y, outside):  # pragma: no cover - compiled
-    """:meth:`Heightmap.height_at` of one point (the same arithmetic: exact on the triangulated
-    surface), ``outside`` off the grid."""
-    ny, nx = H.shape
-    fx = (x - ox) / res
-    fy = (y - oy) / res
-    if not (fx >= 0.0 and fx <= nx - 1 and fy >= 0.0 and fy <= ny - 1):
-        return outside
-    ix = min(int(math.floor(fx)), nx - 2)
-    iy = min(int(math.floor(fy)), ny - 2)
-    tx = fx - ix
-    ty = fy - iy
-    h00 = H[iy, ix]
-    h10 = H[iy, ix + 1]
-    h01 = H[iy + 1, ix]
-    h11 = H[iy + 1, ix + 1]
-    if tx + ty <= 1.0:
-        return h00 + tx * (h10 - h00) + ty * (h01 - h00)
-    return h11 + (1.0 - tx) * (h01 - h11) + (1.0 - ty) * (h10 - h11)
-
-
-@nb.njit(cache=True)
 def _step_over_kernel(H, res, ox, oy, liftoff, targets, u, radius, limit, out):  # pragma: no cover - compiled
     """:meth:`LittleDogFootstepModel._step_over_ok`: ``out[k]`` whether the terrain sampled at the
     fractions ``u`` of the x-y segment from ``liftoff`` to ``targets[k]`` rises at most ``limit``
@@ -632,7 +611,7 @@ def _step_over_kernel(H, res, ox, oy, liftoff, targets, u, radius, limit, out): 
         dy = targets[k, 1] - ly
         top_h = -math.inf
         for j in range(u.shape[0]):
-            h = _height_kernel(H, res, ox, oy, lx + u[j] * dx, ly + u[j] * dy, math.inf)
+            h = surface_height_kernel(H, res, ox, oy, lx + u[j] * dx, ly + u[j] * dy, math.inf)
             if h > top_h:
                 top_h = h
         top = max(liftoff[2], targets[k, 2]) - radius
@@ -650,7 +629,7 @@ def _body_clear_kernel(H, res, ox, oy, pos, rot, local, clearance, out):  # prag
             o0 = rot[n, 0, 0] * a + rot[n, 0, 1] * b + rot[n, 0, 2] * c
             o1 = rot[n, 1, 0] * a + rot[n, 1, 1] * b + rot[n, 1, 2] * c
             o2 = rot[n, 2, 0] * a + rot[n, 2, 1] * b + rot[n, 2, 2] * c
-            h = _height_kernel(H, res, ox, oy, pos[n, 0] + o0, pos[n, 1] + o1, -math.inf)
+            h = surface_height_kernel(H, res, ox, oy, pos[n, 0] + o0, pos[n, 1] + o1, -math.inf)
             v = pos[n, 2] + o2 - h
             if v < low or v != v:  # NaN propagates, as in numpy's min
                 low = v
