@@ -423,6 +423,35 @@ def test_stance_forces_balance_gravity_and_follow_the_load_shares(kin):
             kin.stance_forces_and_torques(body, q, bad)
 
 
+def test_compiled_statics_equal_pinocchio(kin):
+    """The control loop's closed-form statics (stance forces, joint torques, centre of mass)
+    against Pinocchio's gravity, frame Jacobians and centre of mass over random poses, joint
+    angles and load shares (one share 0 in half of them); a model whose URDF is not the
+    parameter table's keeps the Pinocchio path."""
+    assert kin._statics is not None
+    rng = np.random.default_rng(11)
+    lo = np.concatenate([g.lower_limits for g in P.legs()])
+    hi = np.concatenate([g.upper_limits for g in P.legs()])
+    for n in range(300):
+        body = BodyPose.from_rpy(rng.uniform(-0.6, 0.6, 3), *rng.uniform(-1.0, 1.0, 3))
+        q = rng.uniform(lo, hi)
+        shares = rng.uniform(0.2, 1.0, 4)
+        if n % 2:
+            shares[rng.integers(4)] = 0.0
+        f, tau = kin.stance_forces_and_torques(body, q, shares)
+        f_ref, tau_ref = kin._stance_statics_pinocchio(body, q, shares)
+        np.testing.assert_allclose(f, f_ref, atol=1e-6)
+        np.testing.assert_allclose(tau, tau_ref, atol=1e-7)
+        com_ref = np.array(pin.centerOfMass(kin.pin_model, kin.pin_data, kin.configuration(body, q)))
+        np.testing.assert_allclose(kin.center_of_mass_in_world(body, q), com_ref, atol=1e-12)
+    with pytest.raises(InvalidInputError, match="joint_angles"):
+        kin.center_of_mass_in_world(body, np.full(12, np.nan))
+    with pytest.raises(InvalidInputError, match="joint_angles"):
+        kin.stance_forces_and_torques(body, np.full(12, np.nan), np.ones(4))
+    other = K.DogKinematics(params=dataclasses.replace(P, lower_leg_mass_kg=0.1))  # the URDF still says 0.0464 kg
+    assert other._statics is None
+
+
 def test_compiled_rotation_helpers_equal_the_numpy_ones():
     """``stack.dog.rotations_compiled`` against ``rotation_from_vector``,
     ``quaternion_xyzw_from_rotation`` and what ``BodyPose`` stores: bit for bit where numpy rounds

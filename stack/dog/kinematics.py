@@ -8,6 +8,10 @@ Two implementations of the same kinematics, checked against each other in the te
 * closed-form numpy functions over the parameter table (:mod:`stack.dog.model`), vectorised over
   any number of configurations or targets: :func:`foot_positions_in_body` (FK) and
   :func:`leg_ik` (IK).
+* the control loop's statics in compiled closed form (:func:`_statics_kernel`): the whole-body
+  centre of mass and the static stance forces and joint torques of
+  :meth:`DogKinematics.stance_forces_and_torques`, ~10x cheaper than Pinocchio's gravity and
+  frame Jacobians; used only when a self-check against Pinocchio at construction passes.
 
 Appendix A.1 imagines each foot centre pinned to the ground and the body moved by hand: for a
 body pose and the world positions of the four foot-sphere centres, each foot is expressed in the
@@ -704,6 +708,34 @@ class DogKinematics:
         armature[self.v_index] = params.reflected_inertia()
         m.armature = armature  # reflected motor inertia (the URDF has no field for it)
         self.pin_data = m.createData()
+        self._statics: tuple[np.ndarray, float, np.ndarray] | None = None
+        self._statics = self._closed_form_statics()
+
+    def _closed_form_statics(self) -> tuple[np.ndarray, float, np.ndarray] | None:
+        """The constants of the compiled statics (:func:`_statics_kernel`, used by
+        :meth:`stance_forces_and_torques` and :meth:`center_of_mass_in_world` in the control
+        loop) when they describe this model: checked against Pinocchio at a few configurations
+        (a URDF that is not the parameter table's keeps the Pinocchio path)."""
+        p = self.params
+        statics = (_statics_constant_array(p), float(p.body_mass_kg), np.array(self.pin_model.gravity.linear, dtype=np.float64))
+        rng = np.random.default_rng(0)
+        lo = np.concatenate([g.lower_limits for g in p.legs()])
+        hi = np.concatenate([g.upper_limits for g in p.legs()])
+        for _ in range(3):
+            body = BodyPose.from_rpy(rng.uniform(-0.5, 0.5, 3), *rng.uniform(-0.3, 0.3, 3))
+            q = rng.uniform(lo, hi)
+            shares = rng.uniform(0.3, 1.0, 4)
+            f_ref, tau_ref = self._stance_statics_pinocchio(body, q, shares)
+            forces, tau = np.empty((4, 3)), np.empty(NUM_JOINTS)
+            ok = _statics_kernel(statics[0], statics[1], body.rotation, q, shares, statics[2], forces, tau)
+            com = np.empty(3)
+            total = _com_kernel(statics[0], statics[1], q, com)
+            com_ref = np.array(pin.centerOfMass(self.pin_model, self.pin_data, self.configuration(body, q)))
+            if (not ok or abs(total - float(pin.computeTotalMass(self.pin_model))) > 1e-9
+                    or np.abs(forces - f_ref).max() > 1e-8 or np.abs(tau - tau_ref).max() > 1e-8
+                    or np.abs(body.position_in_world + body.rotation @ com - com_ref).max() > 1e-10):
+                return None
+        return statics
 
     # ------------------------------------------------------------------ configuration
     def configuration(self, body: BodyPose, joint_angles: Any) -> np.ndarray:
@@ -785,7 +817,15 @@ class DogKinematics:
         return float(pin.computeTotalMass(self.pin_model))
 
     def center_of_mass_in_world(self, body: BodyPose, joint_angles: Any) -> np.ndarray:
-        """``(3,)`` whole-robot centre of mass [m]."""
+        """``(3,)`` whole-robot centre of mass [m] (compiled closed form when it matches the
+        model, see :meth:`_closed_form_statics`; Pinocchio otherwise)."""
+        if self._statics is not None and isinstance(body, BodyPose):
+            q = np.asarray(joint_angles, dtype=np.float64)
+            if q.shape == (NUM_JOINTS,):
+                out = np.empty(3)
+                if _com_in_world_kernel(self._statics[0], self._statics[1], np.ascontiguousarray(q), body.rotation,
+                                        body.position_in_world, out):
+                    return out
         return np.array(pin.centerOfMass(self.pin_model, self.pin_data, self.configuration(body, joint_angles)))
 
     def inertia_about_com_in_world(self, body: BodyPose, joint_angles: Any) -> np.ndarray:
@@ -824,7 +864,7 @@ class DogKinematics:
         weighted: ``load_shares (4,)`` in [0, 1] (booleans allowed), 0 = the foot carries nothing
         (a swing leg), 1 = a full stance foot; in between the foot is being loaded or unloaded.
 
-        Minimises ``sum_i |f_i|^2 / s_i`` subject to the six base rows of
+        Minimises ``sum_i |f_i|^2 / s_i^2`` subject to the six base rows of
         ``g(q) = S^T tau + sum_i J_i^T f_i`` (with ``f_i = s_i y_i``: the minimum-norm ``y``), then
         ``tau`` from the joint rows; no friction cone or unilateral limit is imposed.
         """
@@ -832,6 +872,19 @@ class DogKinematics:
         shares = s.tolist() if s.shape == (4,) else None
         if shares is None or not all(0.0 <= v <= 1.0 for v in shares) or not any(v > 0.0 for v in shares):
             raise InvalidInputError("load_shares", "must be 4 numbers in [0, 1], at least one > 0", np.asarray(load_shares).tolist())
+        if self._statics is not None and isinstance(body, BodyPose) and sum(v != 0.0 for v in shares) >= 3:
+            qj = np.asarray(joint_angles, dtype=np.float64)
+            if qj.shape == (NUM_JOINTS,):
+                forces, tau = np.empty((4, 3)), np.empty(NUM_JOINTS)
+                C, body_mass, gravity = self._statics
+                # False: singular normal equations or non-finite input (the Pinocchio path raises)
+                if _statics_kernel(C, body_mass, body.rotation, np.ascontiguousarray(qj), s, gravity, forces, tau):
+                    return forces, tau
+        return self._stance_statics_pinocchio(body, joint_angles, s)
+
+    def _stance_statics_pinocchio(self, body: BodyPose, joint_angles: Any, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`stance_forces_and_torques` with Pinocchio (gravity, frame Jacobians) and numpy."""
+        shares = s.tolist()
         q = self.configuration(body, joint_angles)
         model, data = self.pin_model, self.pin_data
         g_full = pin.computeGeneralizedGravity(model, data, q)
@@ -858,6 +911,208 @@ class DogKinematics:
         forces = y.reshape(4, 3) * s[:, None]
         tau = g[6:] - np.einsum("kij,ki->j", J[:, :, 6:], forces)
         return forces, tau
+
+
+# --------------------------------------------------------------------------- compiled statics
+def _statics_constant_array(params: DogParameters) -> np.ndarray:
+    """``(4, 24)`` per-leg constants of :func:`_statics_kernel`: the hip-roll joint in the body,
+    the hip-pitch joint in the hip, the knee in the upper leg, the foot centre in the lower leg,
+    the three links' centres of mass in their own frames [m], and their masses [kg]."""
+    rows = []
+    for g in params.legs():
+        rows.append(np.concatenate([
+            g.position_hip_roll_in_body, g.position_hip_pitch_in_hip, g.position_knee_in_upper_leg,
+            g.position_foot_in_lower_leg, (0.0, g.side * params.hip_com_lateral_m, 0.0),
+            (0.0, 0.0, params.upper_leg_com_z_m), (0.0, 0.0, params.lower_leg_com_z_m),
+            (params.hip_mass_kg, params.upper_leg_mass_kg, params.lower_leg_mass_kg)]))
+    out = np.ascontiguousarray(np.array(rows, dtype=np.float64))
+    out.setflags(write=False)
+    return out
+
+
+@nb.njit(cache=True, inline="always")
+def _rot_apply(r00, r01, r02, r10, r11, r12, r20, r21, r22, x, y, z):  # pragma: no cover - compiled
+    return (r00 * x + r01 * y + r02 * z, r10 * x + r11 * y + r12 * z, r20 * x + r21 * y + r22 * z)
+
+
+@nb.njit(cache=True)
+def _statics_points_kernel(C, q, pts, axes):  # pragma: no cover - compiled
+    """Body-frame points of each leg ``pts (4, 7, 3)``: hip-roll, hip-pitch and knee joint
+    origins, the hip, upper-leg and lower-leg centres of mass, the foot centre; the joints'
+    axes ``axes (4, 3, 3)`` (roll x, pitch y turned by the roll, knee = pitch axis). Scalar
+    arithmetic (no temporaries)."""
+    for i in range(4):
+        c0, s0 = math.cos(q[3 * i]), math.sin(q[3 * i])
+        c1, s1 = math.cos(q[3 * i + 1]), math.sin(q[3 * i + 1])
+        c2, s2 = math.cos(q[3 * i + 2]), math.sin(q[3 * i + 2])
+        # R0 = Rx(q0) = [[1, 0, 0], [0, c0, -s0], [0, s0, c0]]; R01 = R0 Ry(q1); R012 = R01 Ry(q2)
+        a00, a01, a02 = c1, 0.0, s1
+        a10, a11, a12 = s0 * s1, c0, -s0 * c1
+        a20, a21, a22 = -c0 * s1, s0, c0 * c1
+        b00, b01, b02 = a00 * c2 - a02 * s2, a01, a00 * s2 + a02 * c2
+        b10, b11, b12 = a10 * c2 - a12 * s2, a11, a10 * s2 + a12 * c2
+        b20, b21, b22 = a20 * c2 - a22 * s2, a21, a20 * s2 + a22 * c2
+        hx, hy, hz = C[i, 0], C[i, 1], C[i, 2]
+        x, y, z = _rot_apply(1.0, 0.0, 0.0, 0.0, c0, -s0, 0.0, s0, c0, C[i, 3], C[i, 4], C[i, 5])
+        o1x, o1y, o1z = hx + x, hy + y, hz + z
+        x, y, z = _rot_apply(a00, a01, a02, a10, a11, a12, a20, a21, a22, C[i, 6], C[i, 7], C[i, 8])
+        o2x, o2y, o2z = o1x + x, o1y + y, o1z + z
+        pts[i, 0, 0], pts[i, 0, 1], pts[i, 0, 2] = hx, hy, hz
+        pts[i, 1, 0], pts[i, 1, 1], pts[i, 1, 2] = o1x, o1y, o1z
+        pts[i, 2, 0], pts[i, 2, 1], pts[i, 2, 2] = o2x, o2y, o2z
+        x, y, z = _rot_apply(1.0, 0.0, 0.0, 0.0, c0, -s0, 0.0, s0, c0, C[i, 12], C[i, 13], C[i, 14])
+        pts[i, 3, 0], pts[i, 3, 1], pts[i, 3, 2] = hx + x, hy + y, hz + z
+        x, y, z = _rot_apply(a00, a01, a02, a10, a11, a12, a20, a21, a22, C[i, 15], C[i, 16], C[i, 17])
+        pts[i, 4, 0], pts[i, 4, 1], pts[i, 4, 2] = o1x + x, o1y + y, o1z + z
+        x, y, z = _rot_apply(b00, b01, b02, b10, b11, b12, b20, b21, b22, C[i, 18], C[i, 19], C[i, 20])
+        pts[i, 5, 0], pts[i, 5, 1], pts[i, 5, 2] = o2x + x, o2y + y, o2z + z
+        x, y, z = _rot_apply(b00, b01, b02, b10, b11, b12, b20, b21, b22, C[i, 9], C[i, 10], C[i, 11])
+        pts[i, 6, 0], pts[i, 6, 1], pts[i, 6, 2] = o2x + x, o2y + y, o2z + z
+        axes[i, 0, 0], axes[i, 0, 1], axes[i, 0, 2] = 1.0, 0.0, 0.0
+        axes[i, 1, 0], axes[i, 1, 1], axes[i, 1, 2] = 0.0, c0, s0
+        axes[i, 2, 0], axes[i, 2, 1], axes[i, 2, 2] = a01, a11, a21
+
+
+@nb.njit(cache=True)
+def _com_kernel(C, body_mass, q, com):  # pragma: no cover - compiled
+    """Whole-body centre of mass in the body frame ``com (3,)`` [m] (the body's own at its origin);
+    returns the total mass [kg]."""
+    pts = np.empty((4, 7, 3))
+    axes = np.empty((4, 3, 3))
+    _statics_points_kernel(C, q, pts, axes)
+    total = body_mass
+    for k in range(3):
+        com[k] = 0.0
+    for i in range(4):
+        for l in range(3):
+            m = C[i, 21 + l]
+            total += m
+            for k in range(3):
+                com[k] += m * pts[i, 3 + l, k]
+    for k in range(3):
+        com[k] /= total
+    return total
+
+
+@nb.njit(cache=True)
+def _com_in_world_kernel(C, body_mass, q, R, position, out):  # pragma: no cover - compiled
+    """Whole-body centre of mass in the world ``out (3,)`` [m]; False if not finite."""
+    com = np.empty(3)
+    _com_kernel(C, body_mass, q, com)
+    for k in range(3):
+        out[k] = position[k] + (R[k, 0] * com[0] + R[k, 1] * com[1] + R[k, 2] * com[2])
+    return math.isfinite(out[0]) and math.isfinite(out[1]) and math.isfinite(out[2])
+
+
+@nb.njit(cache=True)
+def _statics_kernel(C, body_mass, R, q, shares, gravity_in_world, forces, tau):  # pragma: no cover - compiled
+    """The static stance of :meth:`DogKinematics.stance_forces_and_torques` in closed form: foot
+    forces ``forces (4, 3)`` (world axes) minimising ``sum |f_i|^2 / s_i^2`` under the six
+    rigid-body balance equations, then the joint torques ``tau (12,)`` that hold the legs against
+    gravity and those forces. Works in the body frame (``R`` body-to-world). Returns False when the
+    6 x 6 normal equations are singular (the caller falls back to least squares)."""
+    pts = np.empty((4, 7, 3))
+    axes = np.empty((4, 3, 3))
+    _statics_points_kernel(C, q, pts, axes)
+    gb = np.empty(3)  # gravity [m/s^2] in the body frame: R^T g
+    for k in range(3):
+        gb[k] = R[0, k] * gravity_in_world[0] + R[1, k] * gravity_in_world[1] + R[2, k] * gravity_in_world[2]
+    com = np.empty(3)
+    total = _com_kernel(C, body_mass, q, com)
+    weight = np.empty(3)  # the whole robot's weight [N], body axes
+    for k in range(3):
+        weight[k] = total * gb[k]
+    # A (6 x 12): top [I I I I], bottom [p_i]x; W = diag(s_i^2); b = -(weight, com x weight)
+    A = np.zeros((6, 12))
+    for i in range(4):
+        px, py, pz = pts[i, 6, 0], pts[i, 6, 1], pts[i, 6, 2]
+        c = 3 * i
+        A[0, c] = 1.0
+        A[1, c + 1] = 1.0
+        A[2, c + 2] = 1.0
+        A[3, c + 1] = -pz
+        A[3, c + 2] = py
+        A[4, c] = pz
+        A[4, c + 2] = -px
+        A[5, c] = -py
+        A[5, c + 1] = px
+    b = np.empty(6)
+    b[0], b[1], b[2] = -weight[0], -weight[1], -weight[2]
+    b[3] = -(com[1] * weight[2] - com[2] * weight[1])
+    b[4] = -(com[2] * weight[0] - com[0] * weight[2])
+    b[5] = -(com[0] * weight[1] - com[1] * weight[0])
+    w = np.empty(12)
+    for i in range(4):
+        for k in range(3):
+            w[3 * i + k] = shares[i] * shares[i]
+    M = np.zeros((6, 6))
+    for r in range(6):
+        for s in range(6):
+            acc = 0.0
+            for c in range(12):
+                acc += A[r, c] * w[c] * A[s, c]
+            M[r, s] = acc
+    # Gaussian elimination with partial pivoting
+    lam = b.copy()
+    for col in range(6):
+        piv = col
+        best = abs(M[col, col])
+        for r in range(col + 1, 6):
+            if abs(M[r, col]) > best:
+                best = abs(M[r, col])
+                piv = r
+        if best <= 1e-12 * (1.0 + abs(M[0, 0])):
+            return False
+        if piv != col:
+            for s in range(6):
+                M[col, s], M[piv, s] = M[piv, s], M[col, s]
+            lam[col], lam[piv] = lam[piv], lam[col]
+        for r in range(col + 1, 6):
+            f = M[r, col] / M[col, col]
+            if f != 0.0:
+                for s in range(col, 6):
+                    M[r, s] -= f * M[col, s]
+                lam[r] -= f * lam[col]
+    for col in range(5, -1, -1):
+        acc = lam[col]
+        for s in range(col + 1, 6):
+            acc -= M[col, s] * lam[s]
+        lam[col] = acc / M[col, col]
+    F = np.empty((4, 3))  # body axes
+    for i in range(4):
+        for k in range(3):
+            acc = 0.0
+            for r in range(6):
+                acc += A[r, 3 * i + k] * lam[r]
+            F[i, k] = w[3 * i + k] * acc
+    for i in range(4):
+        for k in range(3):
+            forces[i, k] = R[k, 0] * F[i, 0] + R[k, 1] * F[i, 1] + R[k, 2] * F[i, 2]
+        # joint j of leg i: tau = -a_j . (sum over its distal links (c_l - o_j) x m_l gb + (p - o_j) x F_i)
+        for j in range(3):
+            ox, oy, oz = pts[i, j, 0], pts[i, j, 1], pts[i, j, 2]
+            mx, my, mz = 0.0, 0.0, 0.0
+            for l in range(j, 3):
+                m = C[i, 21 + l]
+                dx, dy, dz = pts[i, 3 + l, 0] - ox, pts[i, 3 + l, 1] - oy, pts[i, 3 + l, 2] - oz
+                gx, gy, gz = m * gb[0], m * gb[1], m * gb[2]
+                mx += dy * gz - dz * gy
+                my += dz * gx - dx * gz
+                mz += dx * gy - dy * gx
+            dx, dy, dz = pts[i, 6, 0] - ox, pts[i, 6, 1] - oy, pts[i, 6, 2] - oz
+            fx, fy, fz = F[i, 0], F[i, 1], F[i, 2]
+            mx += dy * fz - dz * fy
+            my += dz * fx - dx * fz
+            mz += dx * fy - dy * fx
+            tau[3 * i + j] = -(axes[i, j, 0] * mx + axes[i, j, 1] * my + axes[i, j, 2] * mz)
+    for j in range(12):
+        if not math.isfinite(tau[j]):
+            return False
+    for i in range(4):
+        for k in range(3):
+            if not math.isfinite(forces[i, k]):
+                return False
+    return True
 
 
 @functools.lru_cache(maxsize=1)

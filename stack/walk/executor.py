@@ -387,19 +387,17 @@ class StepExecutor:
             body_des = BodyPose._exact(body_position, cmd.body_quaternion_xyzw)
             fraction = 1.0 if drop is not None else (traj.flight_fraction(tt) if in_flight else 0.0)
             q, body_cmd, flight_world, flight_body_cmd = self._command(body_des, feet_des, leg, in_flight, fraction)
+            feedforward = rates = None
             if self.config.stance_feedforward:
                 unload = min(1.0, tt / traj.stance_duration_s) if traj.stance_duration_s > 0 else 1.0
-                command = JointCommand(joint_angles_rad=q, feedforward_torques_nm=self._feedforward(state, leg, in_flight, unload))
-            else:
-                command = JointCommand.hold(q)
+                feedforward = self._feedforward(state, leg, in_flight, unload)
             if self.config.desired_joint_rates:
                 # the servos' damping on the rate error: the commanded angles' rate over the tick
                 if self._q_prev is not None:
                     limit = self.params.velocity_limit_rad_s
                     rates = np.clip((q - self._q_prev) / dt, -limit, limit)
-                    command = JointCommand(joint_angles_rad=q, joint_rates_rad_s=rates,
-                                           feedforward_torques_nm=command.feedforward_torques_nm)
                 self._q_prev = q.copy()
+            command = JointCommand(joint_angles_rad=q, joint_rates_rad_s=rates, feedforward_torques_nm=feedforward)
             self.control_time_s += time.perf_counter() - c0
             state = backend.step(command)
             c0 = time.perf_counter()
