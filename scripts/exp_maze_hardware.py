@@ -174,11 +174,11 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--conditions", nargs="+", default=DEFAULT_CONDITIONS, choices=list(CONDITIONS))
     parser.add_argument("--sequences", type=int, default=3)
-    parser.add_argument("--runs", type=int, default=100, help="starts per sequence")
+    parser.add_argument("--runs", type=int, default=None, help="starts per sequence (default 100; --quick 30)")
     parser.add_argument("--seed", type=int, default=0, help="sequence k uses seed + 1000 k")
     parser.add_argument("--jobs", type=int, default=1, help="sequences run in parallel processes")
     parser.add_argument("--quick", action="store_true",
-                        help="1 sequence of 30 starts: analytic, thesis_nearest and actuator (< 2 min)")
+                        help="1 sequence of 30 starts (unless --runs): analytic, thesis_nearest and actuator (< 2 min)")
     parser.add_argument("--out", default=None, help="default docs/results (results/hardware_quick with --quick)")
     parser.add_argument("--work", default=None, help="library files (default results/hardware[_quick])")
     parser.add_argument("--replot", action="store_true", help="redraw the figure from the JSON under --out")
@@ -190,8 +190,12 @@ def main() -> int:
         print(f"wrote {path}")
         return 0
     if args.quick:
-        args.sequences, args.runs = 1, 30
+        args.sequences, args.runs = 1, args.runs if args.runs is not None else 30
         args.conditions = [c for c in args.conditions if c in ("analytic", "thesis_nearest", "actuator")]
+    if args.runs is None:
+        args.runs = 100
+    if args.runs < 1:
+        parser.error("--runs must be at least 1")
     out = Path(args.out or ("results/hardware_quick" if args.quick else "docs/results"))
     work = Path(args.work or ("results/hardware_quick" if args.quick else "results/hardware"))
     work.mkdir(parents=True, exist_ok=True)

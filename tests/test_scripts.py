@@ -62,12 +62,20 @@ def test_bench_library_lookup_small():
 
 @pytest.mark.slow
 def test_bench_ompl_quick():
-    assert run_script("bench_ompl.py", "--quick", timeout=600)
+    # the quick preset with fewer starts and a smaller budget: the script end to end on real OMPL
+    # (the figures of docs/benchmarks.md come from the full run)
+    out = run_script("bench_ompl.py", "--quick", "--starts", "2", "--budget", "20000", timeout=600)
+    assert "| maze_a |" in out
 
 
 def test_exp_maze_hardware_quick(tmp_path):
-    run_script("exp_maze_hardware.py", "--quick", "--out", tmp_path / "o", "--work", tmp_path / "w", timeout=600)
-    assert (tmp_path / "o" / "maze_pybullet_learning.json").exists()
+    # the quick conditions on 12 starts (the model is refitted after every run from the first on),
+    # in two processes (the sequences are independent and seeded)
+    run_script("exp_maze_hardware.py", "--quick", "--runs", "12", "--jobs", "2", "--out", tmp_path / "o",
+               "--work", tmp_path / "w", timeout=600)
+    summary = json.loads((tmp_path / "o" / "maze_pybullet_learning.json").read_text())
+    assert summary["runs"] == 12 and set(summary["conditions"]) == {"analytic", "thesis_nearest", "actuator"}
+    assert (tmp_path / "o" / "fig3_6_pybullet_learning.png").stat().st_size > 10_000
 
 
 def test_exp_maze_transfer_quick(tmp_path):
