@@ -216,7 +216,9 @@ def test_lattice_no_plan_when_a_wall_blocks_every_foot():
     forbidden = np.zeros(30, dtype=bool)
     forbidden[6:11] = True  # five cells: wider than max_move
     model = LatticeModel(np.zeros(30), forbidden, goal_cell=15.0)
-    plan = plan_footsteps(model, lattice_start(), FL)
+    # exhausting the reachable lattice takes a few seconds: a wall-clock limit far above that, so
+    # the verdict does not depend on the machine's load
+    plan = plan_footsteps(model, lattice_start(), FL, FootstepPlannerConfig(time_limit_s=120.0))
     assert plan.status == "no_plan" and not plan.found
     assert plan.legs.shape == (0,) and plan.targets.shape == (0, 3) and plan.stances.shape == (0, 4, 3)
     assert math.isinf(plan.cost) and plan.expansions > 0
