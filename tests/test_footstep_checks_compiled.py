@@ -118,3 +118,36 @@ def test_compiled_stance_frames_give_numpy_means_and_yaw() -> None:
     assert o1.shape == (2,) and np.shape(y1) == ()
     np.testing.assert_array_equal(o1, origin[3])
     assert float(y1) == float(yaw[3])
+
+
+def test_reach_slack_cost_only_adds_its_cost_to_steps_near_the_reach_limit() -> None:
+    """``FootholdConfig.reach_slack_cost`` (off by default): the same candidates and verdicts,
+    and the cost of exactly the valid steps that fail the reach test with the extra push
+    ``reach_slack_m`` (the reference: the numpy IK) grows by ``reach_slack_cost``."""
+    hm = load_registered_heightmap("modular_rocks")
+    goal = np.array([2.0, 0.3])
+    plain_cfg = FootholdConfig(reach_margin_m=0.01, min_body_clearance_m=0.005)
+    plain = LittleDogFootstepModel(hm, goal, config=plain_cfg)
+    soft_cfg = FootholdConfig(reach_margin_m=0.01, min_body_clearance_m=0.005, reach_slack_cost=0.5, reach_slack_m=0.01)
+    soft = LittleDogFootstepModel(hm, goal, config=soft_cfg)
+    assert FootholdConfig().reach_slack_cost == 0.0
+    rng = np.random.default_rng(3)
+    penalised = spared = 0
+    for _ in range(40):
+        base = np.array([rng.uniform(0.4, 1.8), rng.uniform(0.2, 0.4)])
+        stance = np.column_stack([base + _STANDING + rng.normal(0.0, 0.01, (4, 2)), np.zeros(4)])
+        stance[:, 2] = hm.height_at(stance[:, :2]) + 0.0103
+        for leg in GAIT_ORDER:
+            t0, c0, v0 = plain.candidates(stance, leg)
+            t1, c1, v1 = soft.candidates(stance, leg)
+            np.testing.assert_array_equal(t0, t1)
+            np.testing.assert_array_equal(v0, v1)
+            idx = np.flatnonzero(v0)
+            if idx.size == 0:
+                continue
+            pos, rot, feet = _all_poses(stance, leg, np.ascontiguousarray(t0[idx]), plain_cfg)
+            roomy = _reference_reachable(plain, pos[1:], rot[1:], feet[1:], 0.02).reshape(-1, 3).all(axis=1)
+            np.testing.assert_allclose(c1[idx] - c0[idx], np.where(roomy, 0.0, 0.5), atol=1e-12)
+            penalised += int((~roomy).sum())
+            spared += int(roomy.sum())
+    assert penalised > 0 and spared > 0

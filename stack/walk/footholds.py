@@ -150,6 +150,10 @@ class FootholdConfig:
         body_support_margin_m: how far inside the support triangle the nominal body is at
             lift-off and touchdown (appendix A.2's "by some margin"); 0.015, the step
             execution's entry and exit margins.
+        reach_slack_cost: *off by default*: extra cost [steps] of a step whose feet are reachable
+            with ``reach_margin_m`` but not with ``reach_margin_m + reach_slack_m`` at one of its
+            nominal poses (a soft preference for steps away from the legs' reach limit); 0.
+        reach_slack_m: the extra push of that test [m]; 0.01.
         reach_margin_m: every foot must also be reachable when pushed this much farther from its
             hip (slack for slips and tracking errors); 0 (1 cm shortened the strides by ~2 cm and
             cost 3-4x the expansions on the rocks without fewer failed replans after 1 cm slips;
@@ -224,6 +228,8 @@ class FootholdConfig:
     body_target_weights: tuple[float, float, float] = (0.375, 0.375, 0.25)
     body_support_margin_m: float = 0.015
     reach_margin_m: float = 0.0
+    reach_slack_m: float = 0.01
+    reach_slack_cost: float = 0.0
     min_foot_separation_m: float = 0.05
     check_ik: bool = True
     placement_tolerance_m: float = 0.0
@@ -245,7 +251,8 @@ class FootholdConfig:
                      "nominal_half_length_m", "nominal_half_width_m", "nominal_body_height_m", "max_stride_m"):
             _positive(name, getattr(self, name))
         for name in ("slope_cost", "roughness_cost", "edge_cost", "snap_radius_m", "snap_distance_cost",
-                     "heading_cost", "body_support_margin_m", "reach_margin_m", "min_foot_separation_m"):
+                     "heading_cost", "body_support_margin_m", "reach_margin_m", "min_foot_separation_m",
+                     "reach_slack_m", "reach_slack_cost"):
             _positive(name, getattr(self, name), allow_zero=True)
         if self.slope_limit_rad >= math.pi / 2:
             raise InvalidInputError("slope_limit_rad", "must be below pi/2", self.slope_limit_rad)
@@ -1026,6 +1033,12 @@ class LittleDogFootstepModel:
                     reach[0] = bool(self._reachable_with(pos[:1], rot[:1], feet[:1], 0.0)[0])
                 if reach[0]:
                     ik[cand] = reach[1:].reshape(-1, 3).all(axis=1)
+                    if cfg.reach_slack_cost > 0.0 and cfg.check_ik:
+                        # soft: the poses the step moves to, with the extra push
+                        roomy = self._reachable_with(pos[1:], rot[1:], feet[1:],
+                                                     float(cfg.reach_margin_m + cfg.reach_slack_m)).reshape(-1, 3).all(axis=1)
+                        costs = np.asarray(costs, dtype=np.float64).copy()
+                        costs[cand] += np.where(roomy, 0.0, cfg.reach_slack_cost)
                 if cfg.min_body_clearance_m is None:
                     clear[cand] = True
                 else:
