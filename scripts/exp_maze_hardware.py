@@ -189,11 +189,11 @@ def main() -> int:
         path = save_figure(summary["conditions"], out / "fig3_6_pybullet_learning.png", runs=summary["runs"])
         print(f"wrote {path}")
         return 0
-    if args.quick:
-        args.sequences, args.runs = 1, args.runs if args.runs is not None else 30
-        args.conditions = [c for c in args.conditions if c in ("analytic", "thesis_nearest", "actuator")]
     if args.runs is None:
-        args.runs = 100
+        args.runs = 30 if args.quick else 100
+    if args.quick:
+        args.sequences = 1
+        args.conditions = [c for c in args.conditions if c in ("analytic", "thesis_nearest", "actuator")]
     if args.runs < 1:
         parser.error("--runs must be at least 1")
     out = Path(args.out or ("results/hardware_quick" if args.quick else "docs/results"))

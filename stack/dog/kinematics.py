@@ -708,8 +708,7 @@ class DogKinematics:
         armature[self.v_index] = params.reflected_inertia()
         m.armature = armature  # reflected motor inertia (the URDF has no field for it)
         self.pin_data = m.createData()
-        self._statics: tuple[np.ndarray, float, np.ndarray] | None = None
-        self._statics = self._closed_form_statics()
+        self._statics: tuple[np.ndarray, float, np.ndarray] | None = self._closed_form_statics()
 
     def _closed_form_statics(self) -> tuple[np.ndarray, float, np.ndarray] | None:
         """The constants of the compiled statics (:func:`_statics_kernel`, used by
@@ -980,6 +979,12 @@ def _com_kernel(C, body_mass, q, com):  # pragma: no cover - compiled
     pts = np.empty((4, 7, 3))
     axes = np.empty((4, 3, 3))
     _statics_points_kernel(C, q, pts, axes)
+    return _com_from_points(C, body_mass, pts, com)
+
+
+@nb.njit(cache=True)
+def _com_from_points(C, body_mass, pts, com):  # pragma: no cover - compiled
+    """:func:`_com_kernel` from the leg points of :func:`_statics_points_kernel`."""
     total = body_mass
     for k in range(3):
         com[k] = 0.0
@@ -1018,7 +1023,7 @@ def _statics_kernel(C, body_mass, R, q, shares, gravity_in_world, forces, tau): 
     for k in range(3):
         gb[k] = R[0, k] * gravity_in_world[0] + R[1, k] * gravity_in_world[1] + R[2, k] * gravity_in_world[2]
     com = np.empty(3)
-    total = _com_kernel(C, body_mass, q, com)
+    total = _com_from_points(C, body_mass, pts, com)
     weight = np.empty(3)  # the whole robot's weight [N], body axes
     for k in range(3):
         weight[k] = total * gb[k]

@@ -1037,8 +1037,7 @@ class LittleDogFootstepModel:
                         # soft: the poses the step moves to, with the extra push
                         roomy = self._reachable_with(pos[1:], rot[1:], feet[1:],
                                                      float(cfg.reach_margin_m + cfg.reach_slack_m)).reshape(-1, 3).all(axis=1)
-                        costs = np.asarray(costs, dtype=np.float64).copy()
-                        costs[cand] += np.where(roomy, 0.0, cfg.reach_slack_cost)
+                        costs[cand] += np.where(roomy, 0.0, cfg.reach_slack_cost)  # costs: this call's own array
                 if cfg.min_body_clearance_m is None:
                     clear[cand] = True
                 else:
