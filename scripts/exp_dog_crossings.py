@@ -7,7 +7,7 @@ stuck, execution time, speed, planner invocations, planning time, real-time fact
 ``dog_crossings.json`` and the fig. 1.6 view of the first reached rocks (else any) crossing.
 
     .venv/bin/python scripts/exp_dog_crossings.py [--terrains flat modular_rocks truncated_rocks slopes]
-        [--start-y 0.22 0.26 0.305 0.35 0.39] [--seeds 0] [--workers 2] [--no-disturbances]
+        [--start-y 0.22 0.26 0.305 0.35 0.39] [--seeds 0] [--workers 2] [--disturbances standard|heavy|off]
         [--out docs/results] [--quick]
 
 ``--quick``: one flat crossing of 0.4 m (the smoke test in ``make test``), output under
@@ -35,7 +35,7 @@ START_X = 0.3
 GOAL_Y = 0.305
 
 
-def _one(job: tuple[str, float, int, bool, str]) -> dict:
+def _one(job: tuple[str, float, int, str, str]) -> dict:
     terrain, start_y, seed, disturbances, trace_dir = job
     from stack.terrain.registry import load_registered_heightmap
     from stack.walk.run import default_backend_config, run_crossing
@@ -85,7 +85,9 @@ def main() -> int:
     parser.add_argument("--start-y", nargs="+", type=float, default=[0.22, 0.26, 0.305, 0.35, 0.39])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
-    parser.add_argument("--no-disturbances", action="store_true")
+    parser.add_argument("--disturbances", choices=("standard", "heavy", "off"), default="standard",
+                        help="the walking disturbances (docs/walking.md; default: standard)")
+    parser.add_argument("--no-disturbances", action="store_true", help="the same as --disturbances off")
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("--quick", action="store_true", help="one 0.4 m flat crossing (smoke test)")
     args = parser.parse_args()
@@ -96,11 +98,13 @@ def main() -> int:
         GOALS_X["flat"] = 0.7
         args.terrains, args.start_y, args.seeds = ["flat"], [0.305], [0]
         args.no_disturbances = True
+    if args.no_disturbances:
+        args.disturbances = "off"
     out = args.out or (ROOT / ("results/dog_crossings_quick" if args.quick else "docs/results"))
     trace_dir = ROOT / "results" / ("dog_crossings_quick" if args.quick else "dog_crossings") / "traces"
     out.mkdir(parents=True, exist_ok=True)
     trace_dir.mkdir(parents=True, exist_ok=True)
-    jobs = [(t, y, s, not args.no_disturbances, str(trace_dir)) for t in args.terrains for y in args.start_y
+    jobs = [(t, y, s, args.disturbances, str(trace_dir)) for t in args.terrains for y in args.start_y
             for s in args.seeds]
     t0 = time.perf_counter()
     rows = []
@@ -118,7 +122,7 @@ def main() -> int:
     summary = _summarise(rows)
     for terrain, s in summary.items():
         print(f"{terrain}: {s}")
-    result = {"command": " ".join(sys.argv), "disturbances": not args.no_disturbances, "summary": summary,
+    result = {"command": " ".join(sys.argv), "disturbances": args.disturbances, "summary": summary,
               "crossings": rows, "wall_s": round(time.perf_counter() - t0, 1)}
     (out / "dog_crossings.json").write_text(json.dumps(result, indent=1) + "\n")
     pick = next((r for r in rows if r["reached"] and "rocks" in r["terrain"]), None) or \

@@ -7,12 +7,10 @@ disturbances and the same seeds. Per start: planner invocations, execution time,
 reached, fell; sums with the thesis' numbers beside; ``table3_1.json`` and ``table3_1.md``.
 
     .venv/bin/python scripts/exp_table3_1.py [--parts a b c d] [--seeds 0 1 2] [--workers 2]
-        [--out docs/results] [--quick]
+        [--disturbances standard|heavy] [--out docs/results] [--quick]
 
 ``--quick``: part (c) with its first two starts, one seed, flat ground, 0.4 m (smoke test).
-**Status** (``docs/step_library.md``): most truncated-rocks crossings reach the goal; most
-modular-rocks crossings (parts a, d) still fall, so those parts compare falls more than the
-library's benefit.
+Results and status: ``docs/step_library.md``.
 """
 
 from __future__ import annotations
@@ -44,8 +42,8 @@ PARTS = {
 THESIS = {"a": (16, 130.9, 7, 122.6), "b": (13, 90.1, 7, 83.4), "c": (20, 98.4, 10, 98.5), "d": (20, 145.4, 11, 119.4)}
 
 
-def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float, str | None]) -> list[dict]:
-    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch, figure_path = job
+def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float, str | None, str]) -> list[dict]:
+    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch, figure_path, disturbances = job
     from stack.terrain.registry import load_registered_heightmap
     from stack.walk.run import default_backend_config, run_crossing
     from stack.walk.step_library import StepLibraryConfig, open_library_source
@@ -69,7 +67,7 @@ def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float,
             try:
                 summary, _ = run_crossing(hm, start=start, goal_xy=(goal_x, GOAL_Y), seed=seed + 1000 * k,
                                           backend_config=default_backend_config(seed + 1000 * k,
-                                                                                disturbances=not quick),
+                                                                                disturbances="off" if quick else disturbances),
                                           source=source, record=False, terrain_name=terrain)
             finally:
                 steps = len(source.library) if source is not None else None
@@ -153,6 +151,8 @@ def main() -> int:
                         help="only library steps with every foot within this of the current stance [m] (default: any)")
     parser.add_argument("--gait-mismatch", type=float, default=0.0,
                         help="added to the distance of library steps of another leg than the gait's next [m] (default 0)")
+    parser.add_argument("--disturbances", choices=("standard", "heavy"), default="standard",
+                        help="the walking disturbances (docs/walking.md; default: standard)")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
     if args.workers < 1 or any(s < 0 for s in args.seeds):
@@ -166,7 +166,8 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as workdir:
         fig_part = args.parts[0] if args.quick else "d"
         jobs = [(p, s, args.quick, workdir, args.max_distance, args.max_foot_distance, args.gait_mismatch,
-                 str(out / "fig3_9_step_library.png") if (p == fig_part and s == args.seeds[0]) else None)
+                 str(out / "fig3_9_step_library.png") if (p == fig_part and s == args.seeds[0]) else None,
+                 args.disturbances)
                 for p in args.parts for s in args.seeds]
         if args.workers == 1 or len(jobs) == 1:
             results = list(map(_run_part, jobs))
@@ -178,7 +179,7 @@ def main() -> int:
     header = (f"# Table 3.1 (thesis §3.4.3): sequential execution vs the step library\n\n"
               f"`{' '.join(['scripts/exp_table3_1.py', *sys.argv[1:]])}`, {time.strftime('%Y-%m-%d')}, "
               f"{time.perf_counter() - t0:.0f} s wall. Execution time excludes planning (the robot holds its stance "
-              f"while it plans). Falls are counted, not dropped.\n")
+              f"while it plans). Falls are counted, not dropped. Disturbances: {args.disturbances}.\n")
     (out / "table3_1.md").write_text(header + text)
     (out / "table3_1.json").write_text(json.dumps({"command": " ".join(sys.argv), "sums": sums, "runs": rows}, indent=1) + "\n")
     print(header + text)

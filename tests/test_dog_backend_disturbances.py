@@ -16,7 +16,9 @@ from stack.dog.backend import JointCommand
 from stack.dog.kinematics import foot_positions_in_body, solve_leg_ik
 from stack.dog.model import PARAMETERS as P
 from stack.dog.pybullet_backend import (
+    DISTURBANCE_PRESETS,
     EXPERIMENT_DISTURBANCES,
+    HEAVY_DISTURBANCES,
     PyBulletBackendConfig,
     PyBulletQuadrupedBackend,
     standing_start,
@@ -81,6 +83,31 @@ def test_the_experiment_preset():
         walking_disturbances(slip_rat=1.0)
     with pytest.raises(TypeError):
         EXPERIMENT_DISTURBANCES["slip_rate_per_s"] = 1.0  # read-only
+
+
+def test_the_heavy_preset_doubles_the_slips_cover_and_placement_noise():
+    """The first preset (sessions 5-13) against the calibrated one (``docs/walking.md``)."""
+    assert DISTURBANCE_PRESETS["standard"] is EXPERIMENT_DISTURBANCES and DISTURBANCE_PRESETS["heavy"] is HEAVY_DISTURBANCES
+    assert set(HEAVY_DISTURBANCES) == set(EXPERIMENT_DISTURBANCES)
+    doubled = {"slip_rate_per_s", "low_friction_patch_fraction", "foot_placement_noise_std_m"}
+    for name, value in HEAVY_DISTURBANCES.items():
+        expected = 2.0 * EXPERIMENT_DISTURBANCES[name] if name in doubled else EXPERIMENT_DISTURBANCES[name]
+        assert value == pytest.approx(expected, rel=1e-12), name
+    assert (HEAVY_DISTURBANCES["slip_rate_per_s"], HEAVY_DISTURBANCES["low_friction_patch_fraction"],
+            HEAVY_DISTURBANCES["foot_placement_noise_std_m"]) == (0.2, 0.1, 0.005)
+    cfg = walking_disturbances(seed=2, preset="heavy", slip_duration_s=0.2)
+    assert cfg.seed == 2 and cfg.slip_rate_per_s == 0.2 and cfg.slip_duration_s == 0.2
+    with pytest.raises(InvalidInputError, match="preset"):
+        walking_disturbances(preset="mild")
+
+    from stack.walk.run import default_backend_config
+
+    assert default_backend_config(4) == default_backend_config(4, disturbances="standard") == walking_disturbances(seed=4)
+    assert default_backend_config(4, disturbances="heavy") == walking_disturbances(seed=4, preset="heavy")
+    assert default_backend_config(4, disturbances=False) == default_backend_config(4, disturbances="off") \
+        == PyBulletBackendConfig(seed=4)
+    with pytest.raises(InvalidInputError, match="disturbances"):
+        default_backend_config(4, disturbances="mild")
 
 
 # ----------------------------------------------------------------------------- patches

@@ -113,7 +113,9 @@ def test_compiled_stance_frames_give_numpy_means_and_yaw() -> None:
     origin, yaw = stance_frames(s)
     d = s[..., _FRONT, :2].mean(axis=-2) - s[..., _HIND, :2].mean(axis=-2)
     np.testing.assert_array_equal(origin, s[..., :, :2].mean(axis=-2))
-    np.testing.assert_array_equal(yaw, np.arctan2(d[..., 1], d[..., 0]))
+    # numpy's arctan2 is a SIMD kernel on AVX-512 CPUs (numpy's X86_V4 dispatch) that differs from
+    # libm's atan2 (the kernel's) by at most one unit in the last place; elsewhere they are equal
+    np.testing.assert_array_max_ulp(yaw, np.arctan2(d[..., 1], d[..., 0]), maxulp=1)
     o1, y1 = stance_frames(s[3])
     assert o1.shape == (2,) and np.shape(y1) == ()
     np.testing.assert_array_equal(o1, origin[3])

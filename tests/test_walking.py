@@ -73,6 +73,7 @@ def test_same_seed_same_crossing_with_disturbances(capsys):
     (["dog", "cross", "flat", "--start", "0.3", "x", "0", "--goal", "1", "0.3"], "--start"),
     (["dog", "cross", "flat", "--start", "0.3", "0.3", "0", "--goal", "1", "0.3", "--goal-radius", "0"], "--goal-radius"),
     (["dog", "cross", "flat", "--start", "0.3", "0.3", "0", "--goal", "1", "0.3", "--seed", "-1"], "--seed"),
+    (["dog", "cross", "flat", "--start", "0.3", "0.3", "0", "--goal", "1", "0.3", "--disturbances", "mild"], "--disturbances"),
     (["dog", "show", "missing.npz", "--out", "x.png"], "missing.npz"),
 ])
 def test_bad_input_is_one_line_exit_2(capsys, argv, needle):

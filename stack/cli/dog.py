@@ -195,12 +195,13 @@ def _cmd_cross(args: argparse.Namespace) -> int:
                                      goal_xy=tuple(args.goal), goal_radius_m=args.goal_radius)
     from stack.walk.run import default_backend_config
 
+    disturbances = "off" if args.no_disturbances else args.disturbances
     try:
         library_before = len(source.library) if source is not None else None
         summary, trace = run_crossing(heightmap, start=(x, y, math.radians(yaw_deg)), goal_xy=tuple(args.goal),
                                       seed=args.seed, config=config, source=source, gui=args.gui, terrain_name=label,
                                       record=args.trace is not None,
-                                      backend_config=default_backend_config(args.seed, disturbances=not args.no_disturbances))
+                                      backend_config=default_backend_config(args.seed, disturbances=disturbances))
         if source is not None:
             summary["library"] = {"file": str(args.library), "steps_before": library_before,
                                   "steps_after": len(source.library), "plans_added": source.plans_added}
@@ -263,9 +264,11 @@ def register(domains: argparse._SubParsersAction) -> None:
     p.add_argument("--library", default=None,
                    help="step library file (SQLite store) for --mode library: created, or loaded and extended")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the slips, patches and noise (default 0)")
-    p.add_argument("--no-disturbances", action="store_true",
-                   help="switch off the slips, low-friction patches, placement and motion-capture noise "
-                        "(on by default: docs/walking.md)")
+    p.add_argument("--disturbances", choices=("standard", "heavy", "off"), default="standard",
+                   help="the slips, low-friction patches, placement and motion-capture noise: the "
+                        "experiments' set (standard, the default), the first preset with twice the slips "
+                        "and placement noise (heavy), or none (off); docs/walking.md")
+    p.add_argument("--no-disturbances", action="store_true", help="the same as --disturbances off")
     p.add_argument("--trace", default=None, help="write the crossing trace (stack-dog-trace/1 .npz)")
     p.add_argument("--gui", action="store_true", help="open the PyBullet GUI (needs a display)")
     p.add_argument("--json", action="store_true", help="print one JSON object (reached, sim_time_s, planner_invocations, ...)")

@@ -20,15 +20,26 @@ from stack.walk.crossing import CrossingConfig, StepSource, cross_terrain
 __all__ = ["run_crossing", "default_backend_config"]
 
 
-def default_backend_config(seed: int = 0, *, disturbances: bool = True) -> Any:
+def default_backend_config(seed: int = 0, *, disturbances: bool | str = True) -> Any:
     """The PyBullet backend settings every walking experiment uses: the fixed, documented
     disturbances of ``docs/walking.md`` (slips, low-friction patches, foot-placement noise,
-    motion-capture noise) drawn from ``seed``; ``disturbances=False`` turns them all off."""
-    from stack.dog.pybullet_backend import PyBulletBackendConfig, walking_disturbances
+    motion-capture noise) drawn from ``seed``. ``disturbances``: ``True`` or ``"standard"`` (the
+    experiments' set), ``"heavy"`` (the first preset, twice the slips and placement noise),
+    ``False`` or ``"off"`` (none).
 
-    if disturbances:
-        return walking_disturbances(seed=seed)
-    return PyBulletBackendConfig(seed=seed)
+    Raises:
+        InvalidInputError: (``disturbances``) an unknown name.
+    """
+    from stack.dog.pybullet_backend import DISTURBANCE_PRESETS, PyBulletBackendConfig, walking_disturbances
+
+    if disturbances is True:
+        disturbances = "standard"
+    if disturbances is False or disturbances == "off":
+        return PyBulletBackendConfig(seed=seed)
+    if disturbances not in DISTURBANCE_PRESETS:
+        raise InvalidInputError("disturbances", f"must be one of {', '.join((*DISTURBANCE_PRESETS, 'off'))}",
+                                disturbances)
+    return walking_disturbances(seed=seed, preset=disturbances)
 
 
 def run_crossing(
