@@ -65,7 +65,7 @@ def _instrument() -> dict[str, float]:
     return acc
 
 
-def run_case(case: str, acc: dict[str, float]) -> dict[str, Any]:
+def run_case(case: str, acc: dict[str, float], disturbances: str = "standard") -> dict[str, Any]:
     from stack.terrain.registry import load_registered_heightmap
     from stack.walk.run import default_backend_config, run_crossing
 
@@ -74,7 +74,7 @@ def run_case(case: str, acc: dict[str, float]) -> dict[str, Any]:
     goal = (1.5 if terrain == "flat" else 2.1, 0.305)
     acc.update(execute_s=0.0, backend_s=0.0, ticks=0)
     s, _ = run_crossing(hm, start=(0.3, float(y), 0.0), goal_xy=goal, seed=int(seed),
-                        backend_config=default_backend_config(int(seed)), record=False)
+                        backend_config=default_backend_config(int(seed), disturbances=disturbances), record=False)
     ticks = max(int(acc["ticks"]), 1)
     control = acc["execute_s"] - acc["backend_s"]
     return {"case": case, "status": s["status"], "steps": s["steps"], "planner_invocations": s["planner_invocations"],
@@ -90,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cases", nargs="+", default=list(DEFAULT_CASES))
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--disturbances", choices=("standard", "heavy", "off"), default="standard",
+                    help="the walking disturbances (docs/walking.md; default: standard)")
     args = ap.parse_args(argv)
     acc = _instrument()
     from stack.terrain.registry import load_registered_heightmap
@@ -100,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for r in range(args.repeats):
         for case in args.cases:
-            row = run_case(case, acc)
+            row = run_case(case, acc, args.disturbances)
             row["repeat"] = r
             rows.append(row)
             print(f"{case:28s} {row['status']:8s} steps {row['steps']:3d} plans {row['planner_invocations']:2d} "
@@ -114,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps({"machine": platform.processor() or platform.machine(), "python": sys.version.split()[0],
-                                         "date": time.strftime("%Y-%m-%d %H:%M"), "rows": rows,
+                                         "date": time.strftime("%Y-%m-%d %H:%M"), "disturbances": args.disturbances, "rows": rows,
                                          "controllers_us_per_tick": round(c, 1), "backend_us_per_tick": round(b, 1)},
                                         indent=1) + "\n")
     return 0

@@ -7,7 +7,7 @@ disturbances and the same seeds. Per start: planner invocations, execution time,
 reached, fell; sums with the thesis' numbers beside; ``table3_1.json`` and ``table3_1.md``.
 
     .venv/bin/python scripts/exp_table3_1.py [--parts a b c d] [--seeds 0 1 2] [--workers 2]
-        [--disturbances standard|heavy] [--out docs/results] [--quick]
+        [--disturbances standard|heavy] [--candidates K [--fallback-same-leg]] [--out docs/results] [--quick]
 
 ``--quick``: part (c) with its first two starts, one seed, flat ground, 0.4 m (smoke test).
 Results and status: ``docs/step_library.md``.
@@ -42,8 +42,8 @@ PARTS = {
 THESIS = {"a": (16, 130.9, 7, 122.6), "b": (13, 90.1, 7, 83.4), "c": (20, 98.4, 10, 98.5), "d": (20, 145.4, 11, 119.4)}
 
 
-def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float, str | None, str]) -> list[dict]:
-    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch, figure_path, disturbances = job
+def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float, str | None, str, int, bool]) -> list[dict]:
+    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch, figure_path, disturbances, candidates, same_leg = job
     from stack.terrain.registry import load_registered_heightmap
     from stack.walk.run import default_backend_config, run_crossing
     from stack.walk.step_library import StepLibraryConfig, open_library_source
@@ -63,7 +63,9 @@ def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float,
                 source = open_library_source(lib_path, heightmap=hm, terrain_name=terrain, goal_xy=(goal_x, GOAL_Y),
                                              goal_radius_m=0.05, config=StepLibraryConfig(max_distance_m=max_distance,
                                                                                       max_foot_distance_m=max_foot,
-                                                                                      gait_mismatch_m=gait_mismatch))
+                                                                                      gait_mismatch_m=gait_mismatch,
+                                                                                      candidates=candidates,
+                                                                                      fallback_same_leg=same_leg))
             try:
                 summary, _ = run_crossing(hm, start=start, goal_xy=(goal_x, GOAL_Y), seed=seed + 1000 * k,
                                           backend_config=default_backend_config(seed + 1000 * k,
@@ -140,6 +142,8 @@ def _table(rows: list[dict], parts: list[str]) -> tuple[str, dict]:
 
 
 def main() -> int:
+    from stack.walk.step_library import StepLibraryConfig
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--parts", nargs="+", default=["a", "b", "c", "d"], choices=sorted(PARTS))
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
@@ -151,12 +155,17 @@ def main() -> int:
                         help="only library steps with every foot within this of the current stance [m] (default: any)")
     parser.add_argument("--gait-mismatch", type=float, default=0.0,
                         help="added to the distance of library steps of another leg than the gait's next [m] (default 0)")
+    parser.add_argument("--candidates", type=int, default=StepLibraryConfig().candidates,
+                        help="library steps the safety monitor may reject from one stance before the robot plans "
+                             "(default: StepLibraryConfig's)")
+    parser.add_argument("--fallback-same-leg", action="store_true",
+                        help="after a rejected step, offer only steps of the gait's next leg")
     parser.add_argument("--disturbances", choices=("standard", "heavy"), default="standard",
                         help="the walking disturbances (docs/walking.md; default: standard)")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
-    if args.workers < 1 or any(s < 0 for s in args.seeds):
-        print("error: --workers must be >= 1 and seeds >= 0", file=sys.stderr)
+    if args.workers < 1 or any(s < 0 for s in args.seeds) or args.candidates < 1:
+        print("error: --workers and --candidates must be >= 1 and seeds >= 0", file=sys.stderr)
         return 2
     if args.quick:
         args.parts, args.seeds = ["c"], [0]
@@ -167,7 +176,7 @@ def main() -> int:
         fig_part = args.parts[0] if args.quick else "d"
         jobs = [(p, s, args.quick, workdir, args.max_distance, args.max_foot_distance, args.gait_mismatch,
                  str(out / "fig3_9_step_library.png") if (p == fig_part and s == args.seeds[0]) else None,
-                 args.disturbances)
+                 args.disturbances, args.candidates, args.fallback_same_leg)
                 for p in args.parts for s in args.seeds]
         if args.workers == 1 or len(jobs) == 1:
             results = list(map(_run_part, jobs))

@@ -294,3 +294,42 @@ def test_library_picture_is_written(tmp_path):
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 10_000
     with pytest.raises(InvalidInputError, match="library"):
         save_step_library_figure(object(), tmp_path / "x.png")
+
+
+def test_candidates_offer_the_next_nearest_steps_after_the_monitor_rejects_one():
+    """``StepLibraryConfig.candidates`` (not in the thesis): the safety monitor may reject up to
+    that many steps from one stance, nearest first, before the robot plans; with
+    ``fallback_same_leg`` the steps after the first are only the gait's next leg's."""
+    stances = np.stack([STAND + [d, 0.0, 0.0] for d in (0.001, 0.002, 0.003)])
+    legs = [3, 3, 0]
+
+    def source(**kw):
+        src = LibrarySource(StepLibrary(StepLibraryConfig(**kw)))
+        src.library.add_steps(stances, legs, np.zeros((3, 3)))
+        return src
+
+    def offered(src, expected_leg=0):
+        keys = []
+        step = src.next_step(STAND, expected_leg)
+        while step is not None:
+            keys.append(step.key)
+            src.unsafe(step)
+            step = src.next_step(STAND, expected_leg)
+        return keys
+
+    assert offered(source()) == [0]  # the thesis' rule: the nearest, then plan
+    assert offered(source(candidates=2)) == [0, 1]
+    assert offered(source(candidates=5)) == [0, 1, 2]
+    assert offered(source(candidates=5, fallback_same_leg=True)) == [0, 2]
+    assert offered(source(candidates=5, fallback_same_leg=True), expected_leg=3) == [0, 1]
+    src = source(candidates=3)
+    src.unsafe(src.next_step(STAND, 0))
+    step = src.next_step(STAND, 0)
+    assert step.key == 1
+    src.step_done(step, "done")  # a new stance: every step may be offered again
+    assert src.next_step(STAND, 0).key == 0
+    assert src.library.counts.tolist() == [0, 1, 0]  # rejected steps are not counted as taken
+    with pytest.raises(InvalidInputError, match="candidates"):
+        StepLibraryConfig(candidates=0)
+    with pytest.raises(InvalidInputError, match="fallback_same_leg"):
+        StepLibraryConfig(fallback_same_leg=1)

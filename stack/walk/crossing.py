@@ -71,7 +71,13 @@ class StepSource(abc.ABC):
         """The step was executed (``outcome`` from the executor)."""
 
     def rejected(self, step: PlannedStep) -> None:  # noqa: B027 - optional hook
-        """The safety monitor rejected ``step``."""
+        """``step`` cannot go on: the safety monitor rejected it, or it ended early (a caught tip)."""
+
+    def unsafe(self, step: PlannedStep) -> None:
+        """The safety monitor rejected ``step`` from the current stance; :meth:`next_step` may
+        offer another one from the same stance (the step library's ``candidates``) or ``None``
+        (plan). Default: :meth:`rejected`."""
+        self.rejected(step)
 
 
 class SequentialSource(StepSource):
@@ -309,14 +315,18 @@ def cross_terrain(
         stance = measured_stance(state, params)
         step = source.next_step(stance, expected_leg) if pending_reason != "recovery_end" else None
         traj = None
-        if step is None:
-            reason = pending_reason
-        else:
-            reason, traj = _unsafe_reason(stance, step, config, monitor, executor,
+        reason = pending_reason if step is None else ""
+        while step is not None:
+            unsafe, traj = _unsafe_reason(stance, step, config, monitor, executor,
                                           safety=recovery_safety if recovery_left > 0 else None)
-        if step is None or reason:
-            if reason and step is not None:
-                source.rejected(step)
+            if not unsafe:
+                break
+            # the first rejected step's rule is the replan's reason; a library may offer the next
+            # nearest step (StepLibraryConfig.candidates), a single plan has none
+            reason = reason or unsafe
+            source.unsafe(step)
+            step = source.next_step(stance, expected_leg)
+        if step is None:
             if invocations >= config.max_planner_invocations:
                 status = "invocation_limit"
                 break

@@ -22,7 +22,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable, Collection, Mapping
 
 import numpy as np
 
@@ -74,6 +74,12 @@ class StepLibraryConfig:
             (default): no such limit.
         gait_mismatch_m: *not in the thesis*: added to the distance of steps whose flight leg is
             not the one the gait sequence expects next [m]; 0 (default: the thesis' lookup).
+        candidates: *not in the thesis*: how many steps, nearest first, the safety monitor may
+            reject from one stance before the robot plans; 1 (default): the thesis' rule, plan as
+            soon as the nearest step is unsafe or unreachable.
+        fallback_same_leg: *not in the thesis*: once a step was rejected from a stance, offer
+            only steps of the leg the gait sequence expects next (with ``candidates`` > 1; other
+            legs' steps from other plans led into stances without a plan); False.
     """
 
     recent_window: int = 3
@@ -84,12 +90,16 @@ class StepLibraryConfig:
     max_distance_m: float | None = None
     max_foot_distance_m: float | None = None
     gait_mismatch_m: float = 0.0
+    candidates: int = 1
+    fallback_same_leg: bool = False
 
     def __post_init__(self) -> None:
-        for name, low in (("recent_window", 0), ("max_selections", 1), ("kdtree_min_steps", 1)):
+        for name, low in (("recent_window", 0), ("max_selections", 1), ("kdtree_min_steps", 1), ("candidates", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise InvalidInputError(name, f"must be an integer >= {low}", v)
+        if not isinstance(self.fallback_same_leg, bool):
+            raise InvalidInputError("fallback_same_leg", "must be true or false", self.fallback_same_leg)
         v = self.slow_factor
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 1.0:
             raise InvalidInputError("slow_factor", "must be a number >= 1", v)
@@ -172,9 +182,10 @@ class StepLibrary:
                               behavior_ids=behavior_ids)
 
     # ------------------------------------------------------------------ lookup
-    def distances(self, stance: Any, expected_leg: int | None = None) -> np.ndarray:
+    def distances(self, stance: Any, expected_leg: int | None = None, only_leg: int | None = None) -> np.ndarray:
         """``(N,)`` lookup values: sum of foot distances [m] plus each step's penalty (``inf`` for
-        steps with a foot farther than ``max_foot_distance_m``)."""
+        steps with a foot farther than ``max_foot_distance_m``, and for steps of another flight
+        leg than ``only_leg`` when it is given)."""
         d = self.stances - np.asarray(stance, dtype=np.float64)[None]
         per_foot = np.sqrt(np.einsum("nfk,nfk->nf", d, d))
         values = per_foot.sum(axis=1) + self.penalties
@@ -182,9 +193,12 @@ class StepLibrary:
             values = np.where(per_foot.max(axis=1) <= self.config.max_foot_distance_m, values, np.inf)
         if expected_leg is not None and self.config.gait_mismatch_m > 0.0:
             values = values + np.where(self.legs == int(expected_leg), 0.0, self.config.gait_mismatch_m)
+        if only_leg is not None:
+            values = np.where(self.legs == int(only_leg), values, np.inf)
         return values
 
-    def nearest(self, stance: Any, k: int = 2, expected_leg: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def nearest(self, stance: Any, k: int = 2, expected_leg: int | None = None,
+                only_leg: int | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The ``k`` best steps from ``stance``: ``(indices, values)``, values ascending, ties to
         the lower index. Exact: with a kd-tree over the 12-D stances (from ``kdtree_min_steps``
         steps), since the sum of the four foot distances is at least the 12-D Euclidean distance
@@ -196,8 +210,8 @@ class StepLibrary:
             return np.zeros(0, dtype=np.int64), np.zeros(0)
         k = min(k, n)
         if (n < self.config.kdtree_min_steps or self.config.max_foot_distance_m is not None
-                or (expected_leg is not None and self.config.gait_mismatch_m > 0.0)):
-            values = self.distances(s, expected_leg)
+                or (expected_leg is not None and self.config.gait_mismatch_m > 0.0) or only_leg is not None):
+            values = self.distances(s, expected_leg, only_leg)
             order = np.lexsort((np.arange(n), values))[:k]
             return order, values[order]
         tree = self._kdtree()
@@ -227,13 +241,19 @@ class StepLibrary:
         self.penalties = np.zeros(len(self))
         self.recent: deque[int] = deque(maxlen=max(1, self.config.recent_window))
 
-    def select(self, stance: Any, *, record: bool = True, expected_leg: int | None = None) -> tuple[int, float, float] | None:
+    def select(self, stance: Any, *, record: bool = True, expected_leg: int | None = None,
+               exclude: Collection[int] = (), only_leg: int | None = None) -> tuple[int, float, float] | None:
         """Select the step to take from ``stance``: ``(index, slow_factor, value)`` or None when the
         library is empty (or the nearest step is beyond ``max_distance_m``). The step is slowed
         down if it is among the last ``recent_window`` steps taken. ``record``: count it as taken
         now (:meth:`record_taken`); the crossing's source records a step only once it has passed
-        the safety monitor and been executed."""
-        idx, vals = self.nearest(stance, k=2, expected_leg=expected_leg)
+        the safety monitor and been executed. ``exclude``: steps not to select (the ones the
+        safety monitor rejected from this stance); the best of the others is selected."""
+        skip = set(int(i) for i in exclude)
+        idx, vals = self.nearest(stance, k=2 + len(skip), expected_leg=expected_leg, only_leg=only_leg)
+        if skip:
+            keep = np.array([int(i) not in skip for i in idx], dtype=bool)
+            idx, vals = idx[keep], vals[keep]
         if len(idx) == 0:
             return None
         if not np.isfinite(vals[0]):
@@ -283,9 +303,15 @@ class LibrarySource(StepSource):
         self.selections: list[int] = []
         self.plans_added = 0
         self._pending: tuple[int, float | None] | None = None
+        self._unsafe: list[int] = []  # steps the safety monitor rejected from the current stance
 
     def next_step(self, stance: np.ndarray, expected_leg: int) -> PlannedStep | None:
-        got = self.library.select(stance, record=False, expected_leg=expected_leg)
+        """The nearest step from ``stance`` that the safety monitor has not rejected from it (at
+        most ``config.candidates`` are offered per stance; then None: plan)."""
+        if len(self._unsafe) >= self.library.config.candidates:
+            return None
+        only = expected_leg if (self._unsafe and self.library.config.fallback_same_leg) else None
+        got = self.library.select(stance, record=False, expected_leg=expected_leg, exclude=self._unsafe, only_leg=only)
         if got is None:
             return None
         i, slow, _ = got
@@ -294,8 +320,14 @@ class LibrarySource(StepSource):
         st = self.library.step(i)
         return PlannedStep(leg=st.leg, target=st.target, next_target=st.next_target, key=i, slow_factor=slow)
 
+    def unsafe(self, step: PlannedStep) -> None:
+        """The safety monitor rejected ``step`` from the current stance: the next lookup from it
+        skips it (until a step is executed or a plan added)."""
+        self._unsafe.append(int(step.key))
+
     def step_done(self, step: PlannedStep, outcome: str) -> None:
         """An executed step counts as taken (a step the safety monitor rejected does not)."""
+        self._unsafe.clear()
         pending = getattr(self, "_pending", None)
         if pending is not None and pending[0] == step.key:
             self.library.record_taken(*pending)
@@ -307,6 +339,7 @@ class LibrarySource(StepSource):
             bids = append_plan_to_store(self.store, plan, step_data=self.step_data, goal=self.goal)
         self.library.add_plan(plan, behavior_ids=bids)
         self.plans_added += 1
+        self._unsafe.clear()
         # the new plan's first step starts exactly at this stance: it must win the next lookup
         # even where a penalty sits on an older step; clear the recent memory of old steps so the
         # fresh step is not slowed down.
