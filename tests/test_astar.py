@@ -93,8 +93,13 @@ def test_budget_and_time_limit_stop_the_search():
     planner = maze_astar(maze, MazeAStarConfig(search=AStarConfig(use_multiplier=False)))
     r = planner.plan(problem, budget=10, time_limit_s=60)
     assert not r.found and r.stop_reason == "budget" and r.expansions == 10
-    r = planner.plan(problem, budget=10_000_000, time_limit_s=0.2)
+    full = planner.plan(problem, budget=10_000_000, time_limit_s=600)
+    assert full.found  # the whole search, for the number of expansions a plan needs
+    # a limit far below the whole search's time on any machine (thousands of expansions; the
+    # clock is read every AStarConfig.time_check_every = 64): cut early, as time_limit
+    r = planner.plan(problem, budget=10_000_000, time_limit_s=0.001)
     assert not r.found and r.stop_reason == "time_limit" and r.plan_time_s < 5
+    assert r.expansions < full.expansions / 4
 
 
 def test_astar_is_deterministic():
