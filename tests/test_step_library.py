@@ -333,3 +333,45 @@ def test_candidates_offer_the_next_nearest_steps_after_the_monitor_rejects_one()
         StepLibraryConfig(candidates=0)
     with pytest.raises(InvalidInputError, match="fallback_same_leg"):
         StepLibraryConfig(fallback_same_leg=1)
+
+
+def plan_with_a_step_in_place(rng):
+    """Four steps; the second puts its foot (HR) back where it was (thesis §3.4.3)."""
+    plan = random_plan(rng, n=4)
+    stances, legs, targets = [s.copy() for s in plan.stances], list(plan.legs), [t.copy() for t in plan.targets]
+    targets[1] = stances[1][legs[1]].copy()  # in place: stance after it = stance before it
+    for i in range(2, 5):
+        stances[i] = stances[i - 1].copy()
+        stances[i][legs[i - 1]] = targets[i - 1]
+        if i < 4:
+            targets[i] = stances[i][legs[i]] + [0.05, 0.0, 0.0]
+    return Plan(stances, legs, targets)
+
+
+@pytest.mark.parametrize("kd", [512, 1])
+def test_the_library_skips_a_step_in_place_and_takes_the_plans_next_step(kd, tmp_path):
+    rng = np.random.default_rng(9)
+    plan = plan_with_a_step_in_place(rng)
+    assert np.array_equal(plan.stances[1], plan.stances[2])  # the lookup cannot tell them apart
+    lib = StepLibrary(StepLibraryConfig(kdtree_min_steps=kd))
+    lib.add_plan(plan)
+    assert lib.in_place.tolist() == [False, True, False, False]
+    query = plan.stances[1] + rng.normal(0, 0.003, (4, 3))
+    for _ in range(3):  # never the step in place, however often the robot stands there
+        i, slow, _ = lib.select(query)
+        assert i == 2
+    idx, vals = lib.nearest(plan.stances[1], k=4)
+    assert 1 not in idx[np.isfinite(vals)].tolist()
+    # the thesis' tie to the lower index: the step in place wins, then again (slowed down)
+    plain = StepLibrary(StepLibraryConfig(kdtree_min_steps=kd, skip_in_place=False))
+    plain.add_plan(plan)
+    assert plain.select(query)[:2] == (1, 1.0) and plain.select(query)[:2] == (1, 1.5)
+    # the flags come back from the store
+    with open_step_store(tmp_path / "s.sqlite", terrain_name="flat", terrain_hash="cd" * 32, goal_xy=(1.0, 0.3),
+                         goal_radius_m=0.05) as store:
+        append_plan_to_store(store, plan)
+        append_plan_to_store(store, random_plan(rng))
+        again = load_step_library(store)
+    assert again.in_place.tolist() == [False, True, False, False] + [False] * 6
+    with pytest.raises(InvalidInputError, match="skip_in_place"):
+        StepLibraryConfig(skip_in_place=1)

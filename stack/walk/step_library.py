@@ -42,6 +42,9 @@ __all__ = [
     "STEP_PLANNER_LABEL",
 ]
 
+#: Two stances (or a foothold and a foot) this close in every coordinate are the same [m].
+_SAME_STANCE_M = 1e-6
+
 #: The ``planner`` label of steps from the footstep planner in the store.
 STEP_PLANNER_LABEL = "footstep"
 
@@ -80,6 +83,13 @@ class StepLibraryConfig:
         fallback_same_leg: *not in the thesis*: once a step was rejected from a stance, offer
             only steps of the leg the gait sequence expects next (with ``candidates`` > 1; other
             legs' steps from other plans led into stances without a plan); False.
+        skip_in_place: never select a step that puts its foot back where it was when its plan's
+            next step starts from the same stance (thesis §3.4.3: "sometimes it is not possible to
+            move a foot forward so it is stepped in place. In such a case, the trajectory library
+            can skip a step"); True. Both steps' starts are the same, so the lookup ties; with the
+            tie to the in-place step, that step stayed the nearest after it was taken and was
+            taken again, slowed down, until its penalty let the next one win (three in-place steps
+            where the plan had one). False: the in-place step wins the tie.
     """
 
     recent_window: int = 3
@@ -92,14 +102,16 @@ class StepLibraryConfig:
     gait_mismatch_m: float = 0.0
     candidates: int = 1
     fallback_same_leg: bool = False
+    skip_in_place: bool = True
 
     def __post_init__(self) -> None:
         for name, low in (("recent_window", 0), ("max_selections", 1), ("kdtree_min_steps", 1), ("candidates", 1)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise InvalidInputError(name, f"must be an integer >= {low}", v)
-        if not isinstance(self.fallback_same_leg, bool):
-            raise InvalidInputError("fallback_same_leg", "must be true or false", self.fallback_same_leg)
+        for name in ("fallback_same_leg", "skip_in_place"):
+            if not isinstance(getattr(self, name), bool):
+                raise InvalidInputError(name, "must be true or false", getattr(self, name))
         v = self.slow_factor
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 1.0:
             raise InvalidInputError("slow_factor", "must be a number >= 1", v)
@@ -123,7 +135,9 @@ class StepLibrary:
     Arrays (``N`` steps): ``stances (N, 4, 3)`` start stances [m], ``legs (N,)``, ``targets
     (N, 3)`` footholds [m], ``next_targets (N, 3)`` the plan's following foothold (NaN at a plan's
     end), ``plan_ids (N,)``, ``behavior_ids (N,)`` (store ids, -1 if not stored), ``penalties
-    (N,)`` [m] (per trial).
+    (N,)`` [m] (per trial), ``in_place (N,)`` bool: steps that put their foot back where it was
+    while their plan's next step starts from the same stance (skipped with
+    ``config.skip_in_place``).
     """
 
     def __init__(self, config: StepLibraryConfig = StepLibraryConfig()) -> None:
@@ -135,6 +149,7 @@ class StepLibrary:
         self.plan_ids = np.zeros(0, dtype=np.int64)
         self.behavior_ids = np.zeros(0, dtype=np.int64)
         self.penalties = np.zeros(0)
+        self.in_place = np.zeros(0, dtype=bool)
         self._tree = None
         self._tree_n = 0
         self._last_gap: float | None = None
@@ -146,7 +161,7 @@ class StepLibrary:
     # ------------------------------------------------------------------ contents
     def add_steps(self, stances: Any, legs: Any, targets: Any, *, next_targets: Any = None, plan_id: int = 0,
                   behavior_ids: Any = None) -> np.ndarray:
-        """Append steps; returns their indices."""
+        """Append steps, consecutive steps of one plan in plan order; returns their indices."""
         s = np.asarray(stances, dtype=np.float64).reshape(-1, 4, 3)
         k = s.shape[0]
         lg = np.asarray(legs, dtype=np.int64).reshape(k)
@@ -166,6 +181,13 @@ class StepLibrary:
         self.behavior_ids = np.concatenate([self.behavior_ids, bids])
         self.penalties = np.concatenate([self.penalties, np.zeros(k)])
         self.counts = np.concatenate([self.counts, np.zeros(k, dtype=np.int64)])
+        # a step in place: its foothold is where its foot already stands, and the plan's next
+        # step starts from the same stance (the lookup cannot tell them apart)
+        moved = np.linalg.norm(t - s[np.arange(k), lg], axis=1)
+        same_next = np.zeros(k, dtype=bool)
+        if k > 1:
+            same_next[:-1] = np.abs(s[1:] - s[:-1]).reshape(k - 1, 12).max(axis=1) <= _SAME_STANCE_M
+        self.in_place = np.concatenate([self.in_place, (moved <= _SAME_STANCE_M) & same_next])
         return np.arange(n0, n0 + k)
 
     def add_plan(self, plan: Any, *, plan_id: int | None = None, behavior_ids: Any = None) -> np.ndarray:
@@ -189,6 +211,8 @@ class StepLibrary:
         d = self.stances - np.asarray(stance, dtype=np.float64)[None]
         per_foot = np.sqrt(np.einsum("nfk,nfk->nf", d, d))
         values = per_foot.sum(axis=1) + self.penalties
+        if self.config.skip_in_place:
+            values = np.where(self.in_place, np.inf, values)
         if self.config.max_foot_distance_m is not None:
             values = np.where(per_foot.max(axis=1) <= self.config.max_foot_distance_m, values, np.inf)
         if expected_leg is not None and self.config.gait_mismatch_m > 0.0:
@@ -218,13 +242,24 @@ class StepLibrary:
         q = s.reshape(12)
         _, cand = tree.query(q, k=min(n, max(8, 4 * k)))
         cand = np.atleast_1d(cand)
-        vals = stance_distances(self.stances[cand], s) + self.penalties[cand]
+        vals = stance_distances(self.stances[cand], s) + self._offsets(cand)
         bound = float(np.sort(vals)[k - 1])
+        if not math.isfinite(bound):  # fewer than k usable steps among the candidates: look at all
+            values = self.distances(s)
+            order = np.lexsort((np.arange(n), values))[:k]
+            return order, values[order]
         inside = np.asarray(tree.query_ball_point(q, r=bound * (1 + 1e-12) + 1e-15), dtype=np.int64)
         inside = np.union1d(inside, cand)
-        values = stance_distances(self.stances[inside], s) + self.penalties[inside]
+        values = stance_distances(self.stances[inside], s) + self._offsets(inside)
         order = np.lexsort((inside, values))[:k]
         return inside[order], values[order]
+
+    def _offsets(self, idx: np.ndarray) -> np.ndarray:
+        """Penalties of steps ``idx`` [m], ``inf`` for skipped steps in place."""
+        off = self.penalties[idx]
+        if self.config.skip_in_place:
+            off = np.where(self.in_place[idx], np.inf, off)
+        return off
 
     def _kdtree(self):
         if self._tree is None or self._tree_n != len(self):
