@@ -7,7 +7,8 @@ disturbances and the same seeds. Per start: planner invocations, execution time,
 reached, fell; sums with the thesis' numbers beside; ``table3_1.json`` and ``table3_1.md``.
 
     .venv/bin/python scripts/exp_table3_1.py [--parts a b c d] [--seeds 0 1 2] [--workers 2]
-        [--disturbances standard|heavy] [--candidates K [--fallback-same-leg]] [--out docs/results] [--quick]
+        [--disturbances standard|heavy] [--candidates K [--fallback-same-leg]] [--dead-end-check]
+        [--out docs/results] [--quick]
 
 ``--quick``: part (c) with its first two starts, one seed, flat ground, 0.4 m (smoke test).
 Results and status: ``docs/step_library.md``.
@@ -42,10 +43,11 @@ PARTS = {
 THESIS = {"a": (16, 130.9, 7, 122.6), "b": (13, 90.1, 7, 83.4), "c": (20, 98.4, 10, 98.5), "d": (20, 145.4, 11, 119.4)}
 
 
-def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float, str | None, str, int, bool]) -> list[dict]:
-    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch, figure_path, disturbances, candidates, same_leg = job
+def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float, str | None, str, int, bool, bool]) -> list[dict]:
+    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch, figure_path, disturbances, candidates, same_leg, dead_end = job
     from stack.terrain.registry import load_registered_heightmap
     from stack.walk.run import default_backend_config, run_crossing
+    from stack.walk.crossing import CrossingConfig
     from stack.walk.step_library import StepLibraryConfig, open_library_source
 
     terrain, goal_x, starts = PARTS[part]
@@ -68,6 +70,7 @@ def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float,
                                                                                       fallback_same_leg=same_leg))
             try:
                 summary, _ = run_crossing(hm, start=start, goal_xy=(goal_x, GOAL_Y), seed=seed + 1000 * k,
+                                          config=CrossingConfig(dead_end_check=dead_end),
                                           backend_config=default_backend_config(seed + 1000 * k,
                                                                                 disturbances="off" if quick else disturbances),
                                           source=source, record=False, terrain_name=terrain)
@@ -160,6 +163,8 @@ def main() -> int:
                              "(default: StepLibraryConfig's)")
     parser.add_argument("--fallback-same-leg", action="store_true",
                         help="after a rejected step, offer only steps of the gait's next leg")
+    parser.add_argument("--dead-end-check", action="store_true",
+                        help="both modes: refuse a step after which no leg has a valid next step (CrossingConfig.dead_end_check)")
     parser.add_argument("--disturbances", choices=("standard", "heavy"), default="standard",
                         help="the walking disturbances (docs/walking.md; default: standard)")
     parser.add_argument("--quick", action="store_true")
@@ -176,7 +181,7 @@ def main() -> int:
         fig_part = args.parts[0] if args.quick else "d"
         jobs = [(p, s, args.quick, workdir, args.max_distance, args.max_foot_distance, args.gait_mismatch,
                  str(out / "fig3_9_step_library.png") if (p == fig_part and s == args.seeds[0]) else None,
-                 args.disturbances, args.candidates, args.fallback_same_leg)
+                 args.disturbances, args.candidates, args.fallback_same_leg, args.dead_end_check)
                 for p in args.parts for s in args.seeds]
         if args.workers == 1 or len(jobs) == 1:
             results = list(map(_run_part, jobs))
