@@ -206,8 +206,8 @@ class StepLibrary:
     # ------------------------------------------------------------------ lookup
     def distances(self, stance: Any, expected_leg: int | None = None, only_leg: int | None = None) -> np.ndarray:
         """``(N,)`` lookup values: sum of foot distances [m] plus each step's penalty (``inf`` for
-        steps with a foot farther than ``max_foot_distance_m``, and for steps of another flight
-        leg than ``only_leg`` when it is given)."""
+        skipped steps in place, for steps with a foot farther than ``max_foot_distance_m``, and
+        for steps of another flight leg than ``only_leg`` when it is given)."""
         d = self.stances - np.asarray(stance, dtype=np.float64)[None]
         per_foot = np.sqrt(np.einsum("nfk,nfk->nf", d, d))
         values = per_foot.sum(axis=1) + self.penalties
