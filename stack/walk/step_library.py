@@ -210,9 +210,7 @@ class StepLibrary:
         for steps of another flight leg than ``only_leg`` when it is given)."""
         d = self.stances - np.asarray(stance, dtype=np.float64)[None]
         per_foot = np.sqrt(np.einsum("nfk,nfk->nf", d, d))
-        values = per_foot.sum(axis=1) + self.penalties
-        if self.config.skip_in_place:
-            values = np.where(self.in_place, np.inf, values)
+        values = per_foot.sum(axis=1) + self._offsets()
         if self.config.max_foot_distance_m is not None:
             values = np.where(per_foot.max(axis=1) <= self.config.max_foot_distance_m, values, np.inf)
         if expected_leg is not None and self.config.gait_mismatch_m > 0.0:
@@ -254,11 +252,13 @@ class StepLibrary:
         order = np.lexsort((inside, values))[:k]
         return inside[order], values[order]
 
-    def _offsets(self, idx: np.ndarray) -> np.ndarray:
-        """Penalties of steps ``idx`` [m], ``inf`` for skipped steps in place."""
-        off = self.penalties[idx]
+    def _offsets(self, idx: np.ndarray | None = None) -> np.ndarray:
+        """What the lookup adds to the distance of steps ``idx`` (all: ``None``) [m]: the
+        penalties, ``inf`` for skipped steps in place."""
+        sel = slice(None) if idx is None else idx
+        off = self.penalties[sel]
         if self.config.skip_in_place:
-            off = np.where(self.in_place[idx], np.inf, off)
+            off = np.where(self.in_place[sel], np.inf, off)
         return off
 
     def _kdtree(self):
