@@ -86,11 +86,13 @@ def run_case(case: str, acc: dict[str, float], disturbances: str = "standard") -
 
 
 def main(argv: list[str] | None = None) -> int:
+    from stack.dog.disturbances import DISTURBANCE_CHOICES
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cases", nargs="+", default=list(DEFAULT_CASES))
     ap.add_argument("--repeats", type=int, default=1)
     ap.add_argument("--json", type=Path, default=None)
-    ap.add_argument("--disturbances", choices=("standard", "heavy", "off"), default="standard",
+    ap.add_argument("--disturbances", choices=DISTURBANCE_CHOICES, default="standard",
                     help="the walking disturbances (docs/walking.md; default: standard)")
     args = ap.parse_args(argv)
     acc = _instrument()

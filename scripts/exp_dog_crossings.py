@@ -80,12 +80,14 @@ def _summarise(rows: list[dict]) -> dict:
 
 
 def main() -> int:
+    from stack.dog.disturbances import DISTURBANCE_CHOICES
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--terrains", nargs="+", default=["flat", "modular_rocks", "truncated_rocks", "slopes"])
     parser.add_argument("--start-y", nargs="+", type=float, default=[0.22, 0.26, 0.305, 0.35, 0.39])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
-    parser.add_argument("--disturbances", choices=("standard", "heavy", "off"), default="standard",
+    parser.add_argument("--disturbances", choices=DISTURBANCE_CHOICES, default="standard",
                         help="the walking disturbances (docs/walking.md; default: standard)")
     parser.add_argument("--no-disturbances", action="store_true", help="the same as --disturbances off")
     parser.add_argument("--out", type=Path, default=None)

@@ -145,6 +145,7 @@ def _table(rows: list[dict], parts: list[str]) -> tuple[str, dict]:
 
 
 def main() -> int:
+    from stack.dog.disturbances import DISTURBANCE_PRESETS
     from stack.walk.step_library import StepLibraryConfig
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -165,7 +166,7 @@ def main() -> int:
                         help="after a rejected step, offer only steps of the gait's next leg")
     parser.add_argument("--dead-end-check", action="store_true",
                         help="both modes: refuse a step after which no leg has a valid next step (CrossingConfig.dead_end_check)")
-    parser.add_argument("--disturbances", choices=("standard", "heavy"), default="standard",
+    parser.add_argument("--disturbances", choices=tuple(DISTURBANCE_PRESETS), default="standard",
                         help="the walking disturbances (docs/walking.md; default: standard)")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()

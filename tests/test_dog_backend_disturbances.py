@@ -409,3 +409,24 @@ def test_reused_joint_states_and_base_pose_equal_fresh_queries():
                                            s.body_quaternion_xyzw, s.joint_torques_nm]))
             runs.append(np.array(out))
     assert runs[0].tobytes() == runs[1].tobytes()
+
+
+def test_every_disturbance_choice_of_the_command_lines_builds_its_backend_config():
+    """``--disturbances`` offers :data:`stack.dog.disturbances.DISTURBANCE_CHOICES` (no PyBullet
+    import in the parsers): each name builds the backend config it stands for, and every preset
+    names only real config fields."""
+    import stack.dog.disturbances as d
+    from stack.walk.run import default_backend_config
+
+    assert d.DISTURBANCE_PRESETS is DISTURBANCE_PRESETS and d.DISTURBANCE_CHOICES == ("standard", "heavy", "off")
+    fields = {f.name for f in dataclasses.fields(PyBulletBackendConfig)}
+    for name in d.DISTURBANCE_CHOICES:
+        cfg = default_backend_config(5, disturbances=name)
+        assert cfg.seed == 5
+        preset = DISTURBANCE_PRESETS.get(name, {})
+        assert set(preset) <= fields
+        for field, value in preset.items():
+            assert getattr(cfg, field) == value, (name, field)
+    assert default_backend_config(5, disturbances="off").slip_rate_per_s == PyBulletBackendConfig().slip_rate_per_s
+    with pytest.raises(InvalidInputError, match="standard, heavy, off"):
+        default_backend_config(5, disturbances="light")

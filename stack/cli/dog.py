@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from stack.cli._args import number, seed
+from stack.dog.disturbances import DISTURBANCE_CHOICES
 from stack.errors import InvalidInputError
 
 __all__ = ["register", "run_stand", "resolve_dog_terrain"]
@@ -264,7 +265,7 @@ def register(domains: argparse._SubParsersAction) -> None:
     p.add_argument("--library", default=None,
                    help="step library file (SQLite store) for --mode library: created, or loaded and extended")
     p.add_argument("--seed", type=_seed, default=0, help="seed of the slips, patches and noise (default 0)")
-    p.add_argument("--disturbances", choices=("standard", "heavy", "off"), default="standard",
+    p.add_argument("--disturbances", choices=DISTURBANCE_CHOICES, default="standard",
                    help="the slips, low-friction patches, placement and motion-capture noise: the "
                         "experiments' set (standard, the default), the first preset with twice the slips "
                         "and placement noise (heavy), or none (off); docs/walking.md")

@@ -7,6 +7,8 @@
   frames, leg Jacobians, closed-form leg IK with explicit unreachable results, and the appendix
   A.1 solve (body pose + world footholds -> 12 joint angles). Imports Pinocchio, so it is not
   imported here: ``from stack.dog import kinematics``.
+* :mod:`stack.dog.disturbances` — the named disturbance sets of the walking experiments
+  (plain data; the PyBullet backend builds them into its config).
 
 See ``docs/littledog.md``.
 """

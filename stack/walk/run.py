@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from stack.dog.disturbances import DISTURBANCE_CHOICES, DISTURBANCE_PRESETS
 from stack.errors import InvalidInputError
 from stack.terrain.heightmap import Heightmap
 from stack.walk.crossing import CrossingConfig, StepSource, cross_terrain
@@ -30,14 +31,14 @@ def default_backend_config(seed: int = 0, *, disturbances: bool | str = True) ->
     Raises:
         InvalidInputError: (``disturbances``) an unknown name.
     """
-    from stack.dog.pybullet_backend import DISTURBANCE_PRESETS, PyBulletBackendConfig, walking_disturbances
+    from stack.dog.pybullet_backend import PyBulletBackendConfig, walking_disturbances
 
     if disturbances is True:
         disturbances = "standard"
     if disturbances is False or disturbances == "off":
         return PyBulletBackendConfig(seed=seed)
     if disturbances not in DISTURBANCE_PRESETS:
-        raise InvalidInputError("disturbances", f"must be one of {', '.join((*DISTURBANCE_PRESETS, 'off'))}",
+        raise InvalidInputError("disturbances", f"must be one of {', '.join(DISTURBANCE_CHOICES)}",
                                 disturbances)
     return walking_disturbances(seed=seed, preset=disturbances)
 
