@@ -140,3 +140,31 @@ def test_exp_table3_1_quick(tmp_path):
     assert lib[1]["planner_invocations"] == 0 and seq[1]["planner_invocations"] >= 1
     assert "Thesis sums" in (tmp_path / "table3_1.md").read_text()
     assert (tmp_path / "fig3_9_step_library.png").stat().st_size > 10_000  # the library picture
+
+
+def test_exp_walk_variants_compares_a_variant_with_the_baseline_on_the_same_crossings(tmp_path):
+    """The variants script: a faster flight foot on one flat crossing (no disturbances) changes the
+    crossing against the baseline; a bad variant is refused before anything runs (exit 2, one
+    line); the sign test is the exact binomial one."""
+    out = run_script("exp_walk_variants.py", "--variant", "foot06", "executor.timing.max_foot_speed_m_s=0.6",
+                     "--terrains", "flat", "--start-y", "0.305", "--seeds", "0", "--disturbances", "off",
+                     "--workers", "1", "--out", tmp_path, timeout=600)
+    assert "| baseline | 1 / 1 |" in out and "| foot06 | 1 / 1 |" in out
+    data = json.loads((tmp_path / "walk_variants.json").read_text())
+    rows = {r["variant"]: r for r in data["crossings"]}
+    assert set(rows) == {"baseline", "foot06"} and all(r["reached"] for r in rows.values())
+    # the same crossing, only the foot speed changed: the flights are shorter
+    assert rows["foot06"]["sim_time_s"] < rows["baseline"]["sim_time_s"]
+    assert data["variants"] == {"baseline": {}, "foot06": {"executor.timing.max_foot_speed_m_s": 0.6}}
+    for bad in ("executor.timing.max_foot_speed=0.6", "footholds.lateral_cost=abc", "backend.slip_rate_per_s=-1"):
+        proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "exp_walk_variants.py"), "--variant", "v", bad,
+                               "--out", str(tmp_path / "bad")], capture_output=True, text=True, cwd=ROOT, timeout=120)
+        assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and bad.split("=")[0] in proc.stderr, proc.stderr
+        assert not (tmp_path / "bad").exists()
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("exp_walk_variants", ROOT / "scripts" / "exp_walk_variants.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.sign_test_p(0, 0) == 1.0 and mod.sign_test_p(5, 5) == 1.0
+    assert mod.sign_test_p(0, 5) == pytest.approx(2 / 32) and mod.sign_test_p(9, 1) == pytest.approx(2 * 11 / 1024)
