@@ -36,13 +36,12 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+for _path in (ROOT, ROOT / "scripts"):
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
 
-#: Goal x [m] per terrain (the last board's middle), as ``exp_dog_crossings.py``.
-GOALS_X = {"flat": 1.5, "modular_rocks": 2.1, "truncated_rocks": 2.1, "slopes": 2.1}
-START_X = 0.3
-GOAL_Y = 0.305
+from exp_dog_crossings import GOAL_Y, GOALS_X, START_X  # noqa: E402 - the crossings' layout, shared
+
 #: The ten start rows of the calibration runs (``docs/walking.md``, "Disturbances").
 START_Y = (0.22, 0.24, 0.26, 0.28, 0.305, 0.33, 0.35, 0.37, 0.39, 0.41)
 BASELINE = "baseline"
