@@ -11,7 +11,7 @@ discordant pairs (is the difference more than the spread of single crossings?).
     .venv/bin/python scripts/exp_walk_variants.py
         --variant NAME PATH=VALUE [PATH=VALUE ...] [--variant ...]
         [--terrains modular_rocks] [--start-y 0.22 0.24 ... 0.41] [--seeds 0 1 ... 9]
-        [--disturbances standard|heavy|off] [--workers 2] [--out results/walk_variants]
+        [--disturbances standard|heavy|off] [--workers 2] [--out results/walk_variants] [--reuse JSON]
 
 ``PATH`` is a dotted field of :class:`stack.walk.crossing.CrossingConfig` (e.g.
 ``executor.timing.max_foot_speed_m_s``, ``footholds.lateral_cost``, ``planner.weight``) or
@@ -19,7 +19,9 @@ discordant pairs (is the difference more than the spread of single crossings?).
 ``backend.slip_rate_per_s``); ``VALUE`` is JSON (``0.7``, ``true``, ``null``, ``[0.03, 0.06]``
 becomes a tuple) or else a plain string (``executor.body_controller=I``). The default crossings
 are the calibration set of ``docs/walking.md``: modular rocks, 10 starts x seeds 0-9. A bad
-variant is refused before anything runs (exit 2, one line naming it).
+variant is refused before anything runs (exit 2, one line naming it). ``--reuse`` takes the
+crossings an earlier run made with the same changes (e.g. the baseline) from its
+``walk_variants.json`` when the code they depend on (:data:`CODE_PATHS`) is the same and clean.
 """
 
 from __future__ import annotations
@@ -174,6 +176,48 @@ def summarise(rows: list[dict[str, Any]], variants: list[str]) -> tuple[str, dic
     return "\n".join(lines), data
 
 
+#: What a crossing's outcome depends on: the library, the planners, the robot and terrain data.
+CODE_PATHS = ("stack", "planners", "urdf", "terrains", "pyproject.toml")
+
+
+def _commit() -> str | None:
+    """The version of :data:`CODE_PATHS` (their git object ids), ``+dirty`` when the working tree
+    changes any of them (``None`` outside git): a docs or scripts commit keeps it."""
+    import subprocess
+
+    try:
+        ids = [subprocess.run(["git", "rev-parse", f"HEAD:{path}"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip() for path in CODE_PATHS]
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", *CODE_PATHS], cwd=ROOT, capture_output=True,
+                               text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    import hashlib
+
+    return hashlib.sha1(" ".join(ids).encode()).hexdigest()[:16] + ("+dirty" if dirty else "")
+
+
+def _job_key(job: tuple) -> str:
+    name, overrides, terrain, start_y, seed, _ = job
+    return json.dumps([overrides, terrain, round(float(start_y), 6), int(seed)], sort_keys=True)
+
+
+def reusable_rows(previous: dict[str, Any], *, commit: str | None, disturbances: str) -> dict[str, dict[str, Any]]:
+    """The crossings of an earlier run that can stand for this run's (same clean code version, same
+    disturbances), keyed by their changes, terrain, start and seed; renamed to this run's
+    variant names where the changes match. Nothing when the code or the disturbances differ."""
+    if commit is None or commit.endswith("+dirty") or previous.get("code_version") != commit \
+            or previous.get("disturbances") != disturbances:
+        return {}
+    changes = {name: overrides for name, overrides in previous["variants"].items()}
+    out = {}
+    for row in previous["crossings"]:
+        overrides = changes[row["variant"]]
+        key = json.dumps([overrides, row["terrain"], round(float(row["start_y"]), 6), int(row["seed"])], sort_keys=True)
+        out[key] = row
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     from stack.dog.disturbances import DISTURBANCE_CHOICES
 
@@ -187,6 +231,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="the walking disturbances (docs/walking.md; default: standard)")
     parser.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1))
     parser.add_argument("--out", type=Path, default=ROOT / "results" / "walk_variants")
+    parser.add_argument("--reuse", type=Path, default=None, metavar="JSON",
+                        help="take the crossings an earlier walk_variants.json ran with the same changes and "
+                             "disturbances, on the same code (stack, planners, urdf, terrains), instead of running "
+                             "them again")
     args = parser.parse_args(argv)
     if args.workers < 1 or any(s < 0 for s in args.seeds):
         print("error: --workers must be >= 1 and seeds >= 0", file=sys.stderr)
@@ -210,10 +258,21 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: --variant {name}: {exc}", file=sys.stderr)
             return 2
         variants[name] = overrides
+    commit = _commit()
+    reused = {}
+    if args.reuse is not None:
+        try:
+            reused = reusable_rows(json.loads(args.reuse.read_text()), commit=commit, disturbances=args.disturbances)
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            print(f"error: --reuse {args.reuse}: not a walk_variants.json of this code ({exc})", file=sys.stderr)
+            return 2
     jobs = [(v, ov, t, y, s, args.disturbances) for t in args.terrains for s in args.seeds for y in args.start_y
             for v, ov in variants.items()]
     t0 = time.perf_counter()
-    rows = []
+    rows = [{**reused[_job_key(j)], "variant": j[0]} for j in jobs if _job_key(j) in reused]
+    jobs = [j for j in jobs if _job_key(j) not in reused]
+    if args.reuse is not None:
+        print(f"reused {len(rows)} crossings from {args.reuse}, running {len(jobs)}", flush=True)
     pool = None if args.workers == 1 or len(jobs) == 1 else ProcessPoolExecutor(max_workers=args.workers)
     try:
         for r in (pool.map(_one, jobs) if pool is not None else map(_one, jobs)):
@@ -230,7 +289,8 @@ def main(argv: list[str] | None = None) -> int:
                         for v, ov in variants.items()) + "\n")
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "walk_variants.md").write_text(header + text)
-    (args.out / "walk_variants.json").write_text(json.dumps({"variants": variants, "summary": data, "crossings": rows},
+    (args.out / "walk_variants.json").write_text(json.dumps({"code_version": commit, "disturbances": args.disturbances,
+                                                             "variants": variants, "summary": data, "crossings": rows},
                                                             indent=1) + "\n")
     print(header + text)
     print(f"wrote {args.out / 'walk_variants.md'} and {args.out / 'walk_variants.json'}")

@@ -168,3 +168,13 @@ def test_exp_walk_variants_compares_a_variant_with_the_baseline_on_the_same_cros
     spec.loader.exec_module(mod)
     assert mod.sign_test_p(0, 0) == 1.0 and mod.sign_test_p(5, 5) == 1.0
     assert mod.sign_test_p(0, 5) == pytest.approx(2 / 32) and mod.sign_test_p(9, 1) == pytest.approx(2 * 11 / 1024)
+    # --reuse takes an earlier run's crossings only from the same clean code and disturbances,
+    # matched by their changes (not their names)
+    previous = {"code_version": "abc", "disturbances": "off", "variants": data["variants"], "crossings": data["crossings"]}
+    got = mod.reusable_rows(previous, commit="abc", disturbances="off")
+    job = ("renamed", {"executor.timing.max_foot_speed_m_s": 0.6}, "flat", 0.305, 0, "off")
+    assert len(got) == 2 and got[mod._job_key(job)]["sim_time_s"] == rows["foot06"]["sim_time_s"]
+    assert mod._job_key(("baseline", {}, "flat", 0.305, 1, "off")) not in got  # another seed
+    assert mod.reusable_rows(previous, commit="abc+dirty", disturbances="off") == {}
+    assert mod.reusable_rows(previous, commit="abd", disturbances="off") == {}
+    assert mod.reusable_rows(previous, commit="abc", disturbances="standard") == {}
