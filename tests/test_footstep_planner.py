@@ -512,7 +512,35 @@ def test_foothold_map_limits_and_costs(rocks_model):
     assert inner.all() and np.all(flat.map.cost[10:-10, 10:-10] < 1e-12)
 
 
+def test_interior_cost_marks_the_rim_of_valid_regions(rocks_model):
+    from stack.walk.footholds import foothold_map
+
+    hm, model = rocks_model
+    cfg = dataclasses.replace(model.config, interior_cost=0.4, interior_radius_m=0.0075)
+    base, fm = model.map, foothold_map(hm, cfg)
+    v = base.valid
+    assert np.array_equal(fm.valid, v)  # a cost, not a limit
+    extra = np.zeros(v.shape)
+    extra[v] = fm.cost[v] - base.cost[v]
+    # brute force: a valid cell pays the extra cost iff one of its 8 neighbours (<= 7.07 mm at 5 mm)
+    # is invalid
+    padded = np.pad(v, 1, constant_values=False)
+    ny, nx = v.shape
+    rim = np.zeros_like(v)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            rim |= ~padded[1 + dy:1 + dy + ny, 1 + dx:1 + dx + nx]
+    rim &= v
+    assert hm.resolution_m == pytest.approx(0.005)
+    assert np.allclose(extra[rim], 0.4) and np.allclose(extra[v & ~rim], 0.0)
+    assert 0.05 < rim.sum() / v.sum() < 0.95  # both kinds exist on the rocks
+    # the foothold adjustment now prefers the inside: fewer snapped footholds on the rim
+    snapped = lambda m: m.snap[m.snap >= 0]  # noqa: E731
+    assert rim.flat[snapped(fm)].mean() < rim.flat[snapped(base)].mean()
+
+
 @pytest.mark.parametrize("kwargs, field", [
+    ({"interior_cost": -0.1}, "interior_cost"), ({"interior_radius_m": math.inf}, "interior_radius_m"),
     ({"slope_limit_rad": 0.0}, "slope_limit_rad"), ({"slope_limit_rad": 2.0}, "slope_limit_rad"),
     ({"roughness_limit_m": -0.01}, "roughness_limit_m"), ({"edge_limit_m": math.nan}, "edge_limit_m"),
     ({"snap_radius_m": -0.01}, "snap_radius_m"), ({"contact_slope_limit_rad": -1.0}, "contact_slope_limit_rad"),

@@ -194,6 +194,13 @@ class FootholdConfig:
             that may wedge the foot and its shin, keeps ``edge_limit_m``); 0.012 (modular rocks
             without disturbances: 0 -> 2 of 20 crossings reached, mean progress 0.81 -> 0.90 m;
             truncated rocks 10 -> 9 of 20; ``None``: off).
+        interior_cost: *our addition, off by default*: extra cost [steps] of a valid foothold
+            within ``interior_radius_m`` of an invalid one (a soft preference for the inside of
+            valid regions: feet land 4.7 mm off their footholds at the median, 8.4 mm at p90, and
+            41 % of the landings on the modular rocks were on invalid cells; eroding the valid
+            regions by 5 mm instead keeps a quarter of them and starves the planner); 0.
+        interior_radius_m: that distance [m] (cell centre to the nearest invalid cell's centre);
+            0.0075 (the map's neighbours and diagonal neighbours at 5 mm).
         body_heights: *option, off*: the body-height rule of the nominal poses as the step
             execution's (appendix A.2: the mean terrain under body-frame points plus 0.1457 m,
             raised until the body box clears the terrain by 1 cm; e.g.
@@ -239,6 +246,8 @@ class FootholdConfig:
     max_step_over_m: float | None = 0.05
     min_body_clearance_m: float | None = 0.005
     drop_limit_m: float | None = 0.012
+    interior_cost: float = 0.0
+    interior_radius_m: float = 0.0075
     body_heights: BodyTargetConfig | None = None
     safety: SafetyConfig = SafetyConfig()
 
@@ -252,7 +261,7 @@ class FootholdConfig:
             _positive(name, getattr(self, name))
         for name in ("slope_cost", "roughness_cost", "edge_cost", "snap_radius_m", "snap_distance_cost",
                      "heading_cost", "body_support_margin_m", "reach_margin_m", "min_foot_separation_m",
-                     "reach_slack_m", "reach_slack_cost"):
+                     "reach_slack_m", "reach_slack_cost", "interior_cost", "interior_radius_m"):
             _positive(name, getattr(self, name), allow_zero=True)
         if self.slope_limit_rad >= math.pi / 2:
             raise InvalidInputError("slope_limit_rad", "must be below pi/2", self.slope_limit_rad)
@@ -429,6 +438,10 @@ def foothold_map(heightmap: Heightmap, config: FootholdConfig = FootholdConfig()
             + config.roughness_cost * (rough / config.roughness_limit_m) ** 2
             + config.edge_cost * (edge / config.edge_limit_m) ** 2
             + config.contact_slope_cost * (contact / _CONTACT_SLOPE_REF_RAD) ** 2)
+    if config.interior_cost > 0.0 and config.interior_radius_m > 0.0 and valid.any():
+        # distance [m] of each valid cell's centre to the nearest invalid cell's centre
+        to_invalid = ndi.distance_transform_edt(valid) * res
+        cost = cost + config.interior_cost * (to_invalid <= config.interior_radius_m + 1e-9)
     cost = np.where(valid, cost, np.inf)
     # Foothold adjustment: the cheapest valid foothold within the snap radius (first in disc
     # order on ties: deterministic).
