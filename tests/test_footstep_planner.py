@@ -512,26 +512,31 @@ def test_foothold_map_limits_and_costs(rocks_model):
     assert inner.all() and np.all(flat.map.cost[10:-10, 10:-10] < 1e-12)
 
 
-def test_interior_cost_marks_the_rim_of_valid_regions(rocks_model):
+@pytest.mark.parametrize("resolution_m, radius_m", [(0.005, 0.0075), (0.01, 0.01), (0.01, 0.015)])
+def test_interior_cost_marks_the_rim_of_valid_regions(resolution_m, radius_m):
     from stack.walk.footholds import foothold_map
 
-    hm, model = rocks_model
-    cfg = dataclasses.replace(model.config, interior_cost=0.4, interior_radius_m=0.0075)
-    base, fm = model.map, foothold_map(hm, cfg)
+    hm = load_registered_heightmap("modular_rocks")
+    if hm.resolution_m != resolution_m:  # the crossings plan on the backend's 1 cm surface
+        hm = hm.resampled(resolution_m)
+    assert hm.resolution_m == pytest.approx(resolution_m)
+    cfg = FootholdConfig(interior_cost=0.4, interior_radius_m=radius_m)
+    base, fm = foothold_map(hm), foothold_map(hm, cfg)
     v = base.valid
     assert np.array_equal(fm.valid, v)  # a cost, not a limit
     extra = np.zeros(v.shape)
     extra[v] = fm.cost[v] - base.cost[v]
-    # brute force: a valid cell pays the extra cost iff one of its 8 neighbours (<= 7.07 mm at 5 mm)
-    # is invalid
-    padded = np.pad(v, 1, constant_values=False)
+    # brute force: a valid cell pays the extra cost iff a cell centre within the radius is invalid
+    reach = radius_m / resolution_m
+    n = int(reach + 1e-9)
+    padded = np.pad(v, n, constant_values=True)  # (the map's border cells are invalid anyway)
     ny, nx = v.shape
     rim = np.zeros_like(v)
-    for dy in (-1, 0, 1):
-        for dx in (-1, 0, 1):
-            rim |= ~padded[1 + dy:1 + dy + ny, 1 + dx:1 + dx + nx]
+    for dy in range(-n, n + 1):
+        for dx in range(-n, n + 1):
+            if dx * dx + dy * dy <= reach * reach + 1e-9:
+                rim |= ~padded[n + dy:n + dy + ny, n + dx:n + dx + nx]
     rim &= v
-    assert hm.resolution_m == pytest.approx(0.005)
     assert np.allclose(extra[rim], 0.4) and np.allclose(extra[v & ~rim], 0.0)
     assert 0.05 < rim.sum() / v.sum() < 0.95  # both kinds exist on the rocks
     # the foothold adjustment now prefers the inside: fewer snapped footholds on the rim

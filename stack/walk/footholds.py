@@ -200,7 +200,9 @@ class FootholdConfig:
             41 % of the landings on the modular rocks were on invalid cells; eroding the valid
             regions by 5 mm instead keeps a quarter of them and starves the planner); 0.
         interior_radius_m: that distance [m] (cell centre to the nearest invalid cell's centre);
-            0.0075 (the map's neighbours and diagonal neighbours at 5 mm).
+            0.01: the 4-neighbours on the 1 cm map the crossings plan on (the backend's terrain
+            surface, ``PyBulletBackendConfig.terrain_resolution_m``; 0.015 adds the diagonal
+            neighbours; on the registered 5 mm maps 0.0075 is the 8-neighbours).
         body_heights: *option, off*: the body-height rule of the nominal poses as the step
             execution's (appendix A.2: the mean terrain under body-frame points plus 0.1457 m,
             raised until the body box clears the terrain by 1 cm; e.g.
@@ -247,7 +249,7 @@ class FootholdConfig:
     min_body_clearance_m: float | None = 0.005
     drop_limit_m: float | None = 0.012
     interior_cost: float = 0.0
-    interior_radius_m: float = 0.0075
+    interior_radius_m: float = 0.01
     body_heights: BodyTargetConfig | None = None
     safety: SafetyConfig = SafetyConfig()
 
@@ -379,7 +381,7 @@ def _disc(radius_cells: float) -> tuple[np.ndarray, np.ndarray]:
 
 def foothold_map(heightmap: Heightmap, config: FootholdConfig = FootholdConfig(), params: DogParameters = PARAMETERS) -> FootholdMap:
     """Compute :class:`FootholdMap` over ``heightmap``'s grid (vectorised; ~0.1 s for 2.4 x 0.6 m
-    at 5 mm)."""
+    at 5 mm; the crossings plan on the backend's 1 cm surface)."""
     H = heightmap.heights_m
     res = float(heightmap.resolution_m)
     ny, nx = H.shape
