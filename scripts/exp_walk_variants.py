@@ -278,7 +278,8 @@ def main(argv: list[str] | None = None) -> int:
         for r in (pool.map(_one, jobs) if pool is not None else map(_one, jobs)):
             rows.append(r)
             print(f"{r['variant']:>12s} {r['terrain']:16s} y={r['start_y']:.3f} seed {r['seed']}: {r['status']:10s} "
-                  f"{r['planner_invocations']} plans, {r['speed_cm_s']:.1f} cm/s", flush=True)
+                  f"{r['planner_invocations']} plans"
+                  + (f", {r['speed_cm_s']:.1f} cm/s" if r["status"] == "reached" else ""), flush=True)
     finally:
         if pool is not None:
             pool.shutdown()
