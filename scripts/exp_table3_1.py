@@ -8,7 +8,10 @@ reached, fell; sums with the thesis' numbers beside; ``table3_1.json`` and ``tab
 
     .venv/bin/python scripts/exp_table3_1.py [--parts a b c d] [--seeds 0 1 2] [--workers 2]
         [--disturbances standard|heavy] [--candidates K [--fallback-same-leg]] [--dead-end-check]
-        [--out docs/results] [--quick]
+        [--set PATH=VALUE ...] [--out docs/results] [--quick]
+
+``--set``: walking settings changed in both modes, as ``scripts/exp_walk_variants.py`` takes them
+(a dotted field of ``CrossingConfig``, e.g. ``footholds.interior_cost=0.3``, or ``backend.FIELD``).
 
 ``--quick``: part (c) with its first two starts, one seed, flat ground, 0.4 m (smoke test).
 Results and status: ``docs/step_library.md``.
@@ -26,8 +29,9 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
+for _path in (ROOT, ROOT / "scripts"):
+    if str(_path) not in sys.path:
+        sys.path.insert(0, str(_path))
 
 GOAL_Y = 0.305
 #: part -> (terrain, goal x, starts (x, y, yaw [rad])): similar starts for a-c, far apart for d.
@@ -43,11 +47,11 @@ PARTS = {
 THESIS = {"a": (16, 130.9, 7, 122.6), "b": (13, 90.1, 7, 83.4), "c": (20, 98.4, 10, 98.5), "d": (20, 145.4, 11, 119.4)}
 
 
-def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float, str | None, str, int, bool, bool]) -> list[dict]:
-    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch, figure_path, disturbances, candidates, same_leg, dead_end = job
+def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float, str | None, str, int, bool, dict]) -> list[dict]:
+    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch, figure_path, disturbances, candidates, same_leg, overrides = job
+    from exp_walk_variants import build_configs
     from stack.terrain.registry import load_registered_heightmap
-    from stack.walk.run import default_backend_config, run_crossing
-    from stack.walk.crossing import CrossingConfig
+    from stack.walk.run import run_crossing
     from stack.walk.step_library import StepLibraryConfig, open_library_source
 
     terrain, goal_x, starts = PARTS[part]
@@ -68,11 +72,10 @@ def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float,
                                                                                       gait_mismatch_m=gait_mismatch,
                                                                                       candidates=candidates,
                                                                                       fallback_same_leg=same_leg))
+            config, backend = build_configs(overrides, seed + 1000 * k, "off" if quick else disturbances)
             try:
                 summary, _ = run_crossing(hm, start=start, goal_xy=(goal_x, GOAL_Y), seed=seed + 1000 * k,
-                                          config=CrossingConfig(dead_end_check=dead_end),
-                                          backend_config=default_backend_config(seed + 1000 * k,
-                                                                                disturbances="off" if quick else disturbances),
+                                          config=config, backend_config=backend,
                                           source=source, record=False, terrain_name=terrain)
             finally:
                 steps = len(source.library) if source is not None else None
@@ -168,10 +171,27 @@ def main() -> int:
                         help="both modes: refuse a step after which no leg has a valid next step (CrossingConfig.dead_end_check)")
     parser.add_argument("--disturbances", choices=tuple(DISTURBANCE_PRESETS), default="standard",
                         help="the walking disturbances (docs/walking.md; default: standard)")
+    parser.add_argument("--set", nargs="+", default=[], metavar="PATH=VALUE", dest="changes",
+                        help="walking settings for both modes, as exp_walk_variants.py takes them "
+                             "(e.g. footholds.interior_cost=0.3)")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args()
     if args.workers < 1 or any(s < 0 for s in args.seeds) or args.candidates < 1:
         print("error: --workers and --candidates must be >= 1 and seeds >= 0", file=sys.stderr)
+        return 2
+    from exp_walk_variants import VariantError, build_configs, parse_value
+
+    overrides = {"dead_end_check": True} if args.dead_end_check else {}
+    for change in args.changes:
+        path, eq, value = change.partition("=")
+        if not eq or not path:
+            print(f"error: --set {change!r} is not PATH=VALUE", file=sys.stderr)
+            return 2
+        overrides[path] = parse_value(value)
+    try:
+        build_configs(overrides, 0, args.disturbances)
+    except VariantError as exc:
+        print(f"error: --set {exc}", file=sys.stderr)
         return 2
     if args.quick:
         args.parts, args.seeds = ["c"], [0]
@@ -182,7 +202,7 @@ def main() -> int:
         fig_part = args.parts[0] if args.quick else "d"
         jobs = [(p, s, args.quick, workdir, args.max_distance, args.max_foot_distance, args.gait_mismatch,
                  str(out / "fig3_9_step_library.png") if (p == fig_part and s == args.seeds[0]) else None,
-                 args.disturbances, args.candidates, args.fallback_same_leg, args.dead_end_check)
+                 args.disturbances, args.candidates, args.fallback_same_leg, overrides)
                 for p in args.parts for s in args.seeds]
         if args.workers == 1 or len(jobs) == 1:
             results = list(map(_run_part, jobs))

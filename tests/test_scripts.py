@@ -142,6 +142,14 @@ def test_exp_table3_1_quick(tmp_path):
     assert (tmp_path / "fig3_9_step_library.png").stat().st_size > 10_000  # the library picture
 
 
+@pytest.mark.parametrize("bad", ["footholds.no_such_field=1", "planner.weight=-1", "footholds.interior_cost"])
+def test_exp_table3_1_refuses_a_bad_setting_before_it_runs(tmp_path, bad):
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "exp_table3_1.py"), "--quick", "--out", str(tmp_path),
+                           "--set", bad], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and bad.split("=")[0] in proc.stderr, proc.stderr
+    assert not (tmp_path / "table3_1.json").exists()
+
+
 def test_exp_walk_variants_compares_a_variant_with_the_baseline_on_the_same_crossings(tmp_path):
     """The variants script: a faster flight foot on one flat crossing (no disturbances) changes the
     crossing against the baseline; a bad variant is refused before anything runs (exit 2, one
