@@ -191,3 +191,61 @@ def test_a_stance_with_every_in_circle_below_the_rule_steps_out_under_the_recove
         CrossingConfig(recovery_incircle_radius_m=0.0)
     with pytest.raises(InvalidInputError, match="recovery_steps"):
         CrossingConfig(recovery_steps=0)
+
+
+def test_front_slope_rule_refuses_a_hind_step_over_a_front_foot_on_a_slope():
+    """CrossingConfig.front_slope_limit_rad (off by default): a hind leg's step is refused when the
+    same side's front foot stands on a steep cell of the monitor's map; front steps are not."""
+    from stack.terrain.registry import load_registered_heightmap
+    from stack.walk.crossing import REASON_FRONT_SLOPE, CrossingConfig, PlannedStep, _unsafe_reason, front_slope_rad
+    from stack.walk.footholds import LittleDogFootstepModel
+
+    surface = load_registered_heightmap("modular_rocks").resampled(0.01)  # as the crossings' monitor
+    model = LittleDogFootstepModel(surface, (2.1, 0.305))
+    rect = np.array([[0.0667, 0.08, 0.0], [0.0667, -0.08, 0.0], [-0.0667, 0.08, 0.0], [-0.0667, -0.08, 0.0]])
+    slope = model.map.slope_rad
+    xs, ys = surface.x_m, surface.y_m
+    steep = [(iy, ix) for iy, ix in zip(*np.nonzero(np.nan_to_num(slope) > 0.8)) if 1.0 < xs[ix] < 1.5 and 0.25 < ys[iy] < 0.45]
+    iy, ix = steep[0]
+    stance = rect + [xs[ix] - rect[0, 0], ys[iy] - rect[0, 1], 0.0]  # FL on the steep cell (+3 mm off its centre)
+    stance[:, :2] += 0.003
+    # a second lookup: the nearest grid point by brute force
+    jx, jy = int(np.argmin(np.abs(xs - stance[0, 0]))), int(np.argmin(np.abs(ys - stance[0, 1])))
+    assert front_slope_rad(stance, 2, model) == pytest.approx(slope[jy, jx]) and slope[jy, jx] > 0.8
+    hind = PlannedStep(leg=2, target=stance[2] + [0.06, 0.0, 0.0])
+    front = PlannedStep(leg=0, target=stance[0] + [0.06, 0.0, 0.0])
+    other_side = PlannedStep(leg=3, target=stance[3] + [0.06, 0.0, 0.0])
+    on, off = CrossingConfig(front_slope_limit_rad=0.6, reach_check=False), CrossingConfig(reach_check=False)
+    assert _unsafe_reason(stance, hind, off, model, None) == ("", None)
+    assert _unsafe_reason(stance, hind, on, model, None) == (REASON_FRONT_SLOPE, None)
+    assert _unsafe_reason(stance, hind, on, model, None, front_slope=False) == ("", None)
+    assert _unsafe_reason(stance, front, on, model, None) == ("", None)
+    fr = front_slope_rad(stance, 3, model)
+    assert _unsafe_reason(stance, other_side, on, model, None)[0] == ("" if fr <= 0.6 else REASON_FRONT_SLOPE)
+    with pytest.raises(InvalidInputError, match="front_slope_limit_rad"):
+        CrossingConfig(front_slope_limit_rad=2.0)
+
+
+def test_front_slope_rule_replans_with_the_front_leg_first_on_the_rocks():
+    """With the rule on, a rocks crossing replans for it, and the step after such a replan moves
+    the front foot of the refused hind step's side."""
+    from stack.terrain.registry import load_registered_heightmap
+    from stack.walk.crossing import CrossingConfig
+    from stack.walk.run import default_backend_config, run_crossing
+
+    hm = load_registered_heightmap("modular_rocks")
+    cfg = CrossingConfig(front_slope_limit_rad=0.4, max_sim_time_s=8.0)
+    summary, trace = run_crossing(hm, start=(0.3, 0.305, 0.0), goal_xy=(2.1, 0.305), config=cfg,
+                                  backend_config=default_backend_config(0, disturbances=False))
+    from stack.walk.stance import next_leg
+
+    reasons = list(trace.plan_reason)
+    assert "front_slope" in reasons, reasons
+    checked = 0
+    for t in trace.plan_time_s[[r == "front_slope" for r in reasons]]:
+        k = int(np.searchsorted(trace.step_start_time_s, t - 1e-9))  # the first step after the replan
+        if 0 < k < len(trace.step_leg):
+            refused = next_leg(int(trace.step_leg[k - 1]))  # the plan's next step, a hind leg's
+            assert refused in (2, 3) and trace.step_leg[k] == refused - 2, (t, refused, trace.step_leg[k])
+            checked += 1
+    assert checked >= 1

@@ -32,7 +32,7 @@ from stack.walk.executor import (
 )
 from stack.walk.falls import FallDetail
 from stack.walk.footholds import FootholdConfig, LittleDogFootstepModel
-from stack.walk.stance import GAIT_ORDER, SafetyConfig, check_step, next_leg
+from stack.walk.stance import GAIT_ORDER, HL, HR, SafetyConfig, check_step, next_leg
 
 __all__ = [
     "CrossingConfig",
@@ -41,7 +41,13 @@ __all__ = [
     "StepSource",
     "SequentialSource",
     "cross_terrain",
+    "front_slope_rad",
+    "REASON_FRONT_SLOPE",
 ]
+
+#: The monitor's reason for refusing a hind step over a front foot on a slope
+#: (:attr:`CrossingConfig.front_slope_limit_rad`).
+REASON_FRONT_SLOPE = "front_slope"
 
 
 @dataclass(frozen=True)
@@ -148,6 +154,13 @@ class CrossingConfig:
             ``"stuck"``). Rocks crossings with the disturbances, 5 starts x 10 seeds per terrain:
             stuck 11 -> 2 of 100, reached 46 -> 52 (``docs/walking.md``).
         recovery_steps: how many steps of a recovery plan are taken before the replan; 2.
+        front_slope_limit_rad: *our addition, off by default* to the monitor: a hind leg's step is
+            refused (``"front_slope"``) when the front foot of the same side stands, measured, on
+            a cell of the monitor's foothold map whose plane-fit slope exceeds this [rad]; the
+            replan then starts with that front leg (it re-places the foot on a valid foothold),
+            and the rule does not fire again before a step is taken. Modular rocks at the
+            defaults: a hind step tips 3.4 % of the time with that front foot on slopes below
+            0.3 rad, 9-13 % at 0.4-0.7 rad, 15-21 % above (``docs/walking.md``). ``None``: off.
     """
 
     goal_radius_m: float = 0.05
@@ -166,6 +179,7 @@ class CrossingConfig:
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     recovery_incircle_radius_m: float | None = 0.03
     recovery_steps: int = 2
+    front_slope_limit_rad: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("goal_radius_m", "max_sim_time_s"):
@@ -184,6 +198,9 @@ class CrossingConfig:
         k = self.recovery_steps
         if isinstance(k, bool) or not isinstance(k, int) or k < 1:
             raise InvalidInputError("recovery_steps", "must be an integer >= 1", k)
+        a = self.front_slope_limit_rad
+        if a is not None and (isinstance(a, bool) or not isinstance(a, (int, float)) or not 0.0 < a < math.pi / 2):
+            raise InvalidInputError("front_slope_limit_rad", "must be in (0, pi/2) [rad] or None", a)
 
 
 @dataclass
@@ -298,6 +315,7 @@ def cross_terrain(
     planning_wall = 0.0
     pending_reason = "start"
     fall_detail: FallDetail | None = None
+    front_checked = False  # the front-slope rule fired since the last step taken (it fires once)
 
     def at_goal(s) -> bool:
         return float(np.linalg.norm(s.body.position_in_world[:2] - goal)) <= config.goal_radius_m
@@ -316,13 +334,17 @@ def cross_terrain(
         step = source.next_step(stance, expected_leg) if pending_reason != "recovery_end" else None
         traj = None
         reason = pending_reason if step is None else ""
+        front_leg = None  # the front leg to re-place first when the front-slope rule refused a step
         while step is not None:
             unsafe, traj = _unsafe_reason(stance, step, config, monitor, executor,
-                                          safety=recovery_safety if recovery_left > 0 else None)
+                                          safety=recovery_safety if recovery_left > 0 else None,
+                                          front_slope=not front_checked)
             if not unsafe:
                 break
             # the first rejected step's rule is the replan's reason; a library may offer the next
             # nearest step (StepLibraryConfig.candidates), a single plan has none
+            if not reason and unsafe == REASON_FRONT_SLOPE:
+                front_leg = step.leg - 2  # HL -> FL, HR -> FR
             reason = reason or unsafe
             source.unsafe(step)
             step = source.next_step(stance, expected_leg)
@@ -340,7 +362,15 @@ def cross_terrain(
             # (the robot's first plan, from the standing start, starts with the gait's first leg;
             # with a step library the first plan may come after library steps: any leg then)
             firsts = expected_leg if steps == 0 else tuple(gait[(k + j) % 4] for j in range(4))
-            plan = plan_footsteps(model, stance, firsts, config.planner)
+            plan = None
+            if front_leg is not None:
+                # the rule refused a hind leg's step: re-place the front foot on the slope first
+                front_checked = True
+                plan = plan_footsteps(model, stance, front_leg, config.planner)
+                if not plan.found:
+                    plan = None
+            if plan is None:
+                plan = plan_footsteps(model, stance, firsts, config.planner)
             if not plan.found:
                 # the measured stance itself may break the planner's margins (a slip, a rolled
                 # foot, or at the start the settled stance with its motion-capture noise): the
@@ -375,6 +405,7 @@ def cross_terrain(
         o = executor.execute(stance, step.leg, step.target, next_target=step.next_target, slow_factor=step.slow_factor,
                              trajectory=traj)
         steps += 1
+        front_checked = False
         outcomes.append(o.outcome)
         source.step_done(step, o.outcome)
         if recorder is not None:
@@ -409,15 +440,34 @@ def cross_terrain(
     )
 
 
+def front_slope_rad(stance: np.ndarray, leg: int, model: LittleDogFootstepModel) -> float:
+    """The plane-fit slope [rad] of ``model``'s foothold map at the grid point nearest the front
+    foot on the same side as hind ``leg`` (``stance``: measured foot centres, ``(4, 3)``); 0 off
+    the map or near its border."""
+    hm = model.heightmap
+    x, y = stance[leg - 2, :2]
+    ix = int(round((float(x) - float(hm.x_m[0])) / hm.resolution_m))
+    iy = int(round((float(y) - float(hm.y_m[0])) / hm.resolution_m))
+    slope = model.map.slope_rad
+    if not (0 <= iy < slope.shape[0] and 0 <= ix < slope.shape[1]) or not math.isfinite(slope[iy, ix]):
+        return 0.0
+    return float(slope[iy, ix])
+
+
 def _unsafe_reason(stance: np.ndarray, step: PlannedStep, config: CrossingConfig, model: Any,
-                   executor: StepExecutor, *, safety: SafetyConfig | None = None) -> tuple[str, Any]:
+                   executor: StepExecutor, *, safety: SafetyConfig | None = None,
+                   front_slope: bool = True) -> tuple[str, Any]:
     """``("", trajectory)`` if the safety monitor passes ``step`` from the measured stance, else
     ``(rule broken, None)``. Reachability is tested on the step trajectory the executor would run
     (every leg's IK along it), not on nominal poses. ``safety``: the rules (default
-    ``config.safety``; a recovery plan's relaxed in-circle)."""
+    ``config.safety``; a recovery plan's relaxed in-circle). ``front_slope``: apply
+    ``config.front_slope_limit_rad`` (off once it has fired before this step)."""
     verdict = check_step(stance, step.leg, step.target, config.safety if safety is None else safety)
     if not verdict.safe:
         return verdict.reason, None
+    limit = config.front_slope_limit_rad
+    if front_slope and limit is not None and step.leg in (HL, HR) and front_slope_rad(stance, step.leg, model) > limit:
+        return REASON_FRONT_SLOPE, None
     if config.dead_end_check:
         after = stance.copy()
         after[step.leg] = step.target
