@@ -160,7 +160,8 @@ class CrossingConfig:
             replan then starts with that front leg (it re-places the foot on a valid foothold),
             and the rule does not fire again before a step is taken. Modular rocks at the
             defaults: a hind step tips 3.4 % of the time with that front foot on slopes below
-            0.3 rad, 9-13 % at 0.4-0.7 rad, 15-21 % above (``docs/walking.md``). ``None``: off.
+            0.3 rad, 9-13 % at 0.4-0.7 rad, 15-21 % above (``docs/walking.md``). Measured at 0.5
+            and 0.6 rad: as many crossings reached, with 2-2.6x the replans. ``None``: off.
     """
 
     goal_radius_m: float = 0.05
