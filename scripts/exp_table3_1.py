@@ -179,17 +179,11 @@ def main() -> int:
     if args.workers < 1 or any(s < 0 for s in args.seeds) or args.candidates < 1:
         print("error: --workers and --candidates must be >= 1 and seeds >= 0", file=sys.stderr)
         return 2
-    from exp_walk_variants import VariantError, build_configs, parse_value
+    from exp_walk_variants import VariantError, parse_changes
 
-    overrides = {"dead_end_check": True} if args.dead_end_check else {}
-    for change in args.changes:
-        path, eq, value = change.partition("=")
-        if not eq or not path:
-            print(f"error: --set {change!r} is not PATH=VALUE", file=sys.stderr)
-            return 2
-        overrides[path] = parse_value(value)
     try:
-        build_configs(overrides, 0, args.disturbances)
+        overrides = parse_changes(args.changes, disturbances=args.disturbances,
+                                  base={"dead_end_check": True} if args.dead_end_check else None)
     except VariantError as exc:
         print(f"error: --set {exc}", file=sys.stderr)
         return 2

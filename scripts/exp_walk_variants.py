@@ -119,6 +119,19 @@ def build_configs(overrides: dict[str, Any], seed: int, disturbances: str) -> tu
     return config, backend
 
 
+def parse_changes(changes: list[str], *, disturbances: str, base: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``PATH=VALUE`` strings as overrides (added to a copy of ``base``), checked by building the
+    configs once. Raises :class:`VariantError` naming the bad change."""
+    overrides = dict(base or {})
+    for change in changes:
+        path, eq, text = change.partition("=")
+        if not eq or not path:
+            raise VariantError(f"{change!r} is not PATH=VALUE")
+        overrides[path] = parse_value(text)
+    build_configs(overrides, 0, disturbances)
+    return overrides
+
+
 def _one(job: tuple[str, dict[str, Any], str, float, int, str]) -> dict[str, Any]:
     name, overrides, terrain, start_y, seed, disturbances = job
     from stack.terrain.registry import load_registered_heightmap
@@ -245,19 +258,11 @@ def main(argv: list[str] | None = None) -> int:
         if name in variants or "=" in name:
             print(f"error: --variant {name}: the name must be new and come before its PATH=VALUE changes", file=sys.stderr)
             return 2
-        overrides = {}
-        for change in changes:
-            path, eq, text = change.partition("=")
-            if not eq or not path:
-                print(f"error: --variant {name}: {change!r} is not PATH=VALUE", file=sys.stderr)
-                return 2
-            overrides[path] = parse_value(text)
         try:
-            build_configs(overrides, 0, args.disturbances)
+            variants[name] = parse_changes(changes, disturbances=args.disturbances)
         except VariantError as exc:
             print(f"error: --variant {name}: {exc}", file=sys.stderr)
             return 2
-        variants[name] = overrides
     commit = _commit()
     reused = {}
     if args.reuse is not None:
