@@ -445,14 +445,7 @@ def front_slope_rad(stance: np.ndarray, leg: int, model: LittleDogFootstepModel)
     """The plane-fit slope [rad] of ``model``'s foothold map at the grid point nearest the front
     foot on the same side as hind ``leg`` (``stance``: measured foot centres, ``(4, 3)``); 0 off
     the map or near its border."""
-    hm = model.heightmap
-    x, y = stance[leg - 2, :2]
-    ix = int(round((float(x) - float(hm.x_m[0])) / hm.resolution_m))
-    iy = int(round((float(y) - float(hm.y_m[0])) / hm.resolution_m))
-    slope = model.map.slope_rad
-    if not (0 <= iy < slope.shape[0] and 0 <= ix < slope.shape[1]) or not math.isfinite(slope[iy, ix]):
-        return 0.0
-    return float(slope[iy, ix])
+    return float(model.slope_at(stance[leg - 2, :2])[0])
 
 
 def _unsafe_reason(stance: np.ndarray, step: PlannedStep, config: CrossingConfig, model: Any,

@@ -934,15 +934,25 @@ class LittleDogFootstepModel:
         targets, costs, valid, checks = self._evaluate(np.asarray(stance, dtype=np.float64), int(leg))
         return {"targets": targets, "costs": costs, "valid": valid, **checks}
 
-    def foothold_at(self, xy_in_world: Any) -> tuple[np.ndarray, np.ndarray]:
-        """``(valid, cost)`` of the foothold map at the grid points nearest to ``(K, 2)`` points."""
+    def _nearest_cells(self, xy_in_world: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(on the map, iy, ix)`` of the grid points nearest to ``(K, 2)`` points (indices clipped)."""
         xy = np.asarray(xy_in_world, dtype=np.float64).reshape(-1, 2)
         ix = np.rint((xy[:, 0] - self._x0) / self._res).astype(np.int64)
         iy = np.rint((xy[:, 1] - self._y0) / self._res).astype(np.int64)
         ny, nx = self.map.valid.shape
         on = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-        ixc, iyc = np.clip(ix, 0, nx - 1), np.clip(iy, 0, ny - 1)
-        return on & self.map.valid[iyc, ixc], np.where(on, self.map.cost[iyc, ixc], np.inf)
+        return on, np.clip(iy, 0, ny - 1), np.clip(ix, 0, nx - 1)
+
+    def foothold_at(self, xy_in_world: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``(valid, cost)`` of the foothold map at the grid points nearest to ``(K, 2)`` points."""
+        on, iy, ix = self._nearest_cells(xy_in_world)
+        return on & self.map.valid[iy, ix], np.where(on, self.map.cost[iy, ix], np.inf)
+
+    def slope_at(self, xy_in_world: Any) -> np.ndarray:
+        """``(K,)`` plane-fit slope [rad] of the foothold map at the grid points nearest to
+        ``(K, 2)`` points; 0 off the map and near its border (where the map has no slope)."""
+        on, iy, ix = self._nearest_cells(xy_in_world)
+        return np.where(on, np.nan_to_num(self.map.slope_rad[iy, ix], nan=0.0), 0.0)
 
     def step_reachable(self, stance: Any, leg: int, target: Any, *, look_ahead: bool = False) -> bool:
         """Whether all four legs reach their feet at the step's lift-off, touchdown and rest body
