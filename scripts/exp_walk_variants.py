@@ -210,9 +210,14 @@ def _commit() -> str | None:
     return hashlib.sha1(" ".join(ids).encode()).hexdigest()[:16] + ("+dirty" if dirty else "")
 
 
-def _job_key(job: tuple) -> str:
-    name, overrides, terrain, start_y, seed, _ = job
+def _crossing_key(overrides: dict[str, Any], terrain: str, start_y: float, seed: int) -> str:
+    """What identifies a crossing across runs: its changes, terrain, start and seed."""
     return json.dumps([overrides, terrain, round(float(start_y), 6), int(seed)], sort_keys=True)
+
+
+def _job_key(job: tuple) -> str:
+    _, overrides, terrain, start_y, seed, _ = job
+    return _crossing_key(overrides, terrain, start_y, seed)
 
 
 def reusable_rows(previous: dict[str, Any], *, commit: str | None, disturbances: str) -> dict[str, dict[str, Any]]:
@@ -222,13 +227,9 @@ def reusable_rows(previous: dict[str, Any], *, commit: str | None, disturbances:
     if commit is None or commit.endswith("+dirty") or previous.get("code_version") != commit \
             or previous.get("disturbances") != disturbances:
         return {}
-    changes = {name: overrides for name, overrides in previous["variants"].items()}
-    out = {}
-    for row in previous["crossings"]:
-        overrides = changes[row["variant"]]
-        key = json.dumps([overrides, row["terrain"], round(float(row["start_y"]), 6), int(row["seed"])], sort_keys=True)
-        out[key] = row
-    return out
+    changes = previous["variants"]
+    return {_crossing_key(changes[row["variant"]], row["terrain"], row["start_y"], row["seed"]): row
+            for row in previous["crossings"]}
 
 
 def main(argv: list[str] | None = None) -> int:
