@@ -8,10 +8,11 @@ reached, fell; sums with the thesis' numbers beside; ``table3_1.json`` and ``tab
 
     .venv/bin/python scripts/exp_table3_1.py [--parts a b c d] [--seeds 0 1 2] [--workers 2]
         [--disturbances standard|heavy] [--candidates K [--fallback-same-leg]] [--dead-end-check]
-        [--set PATH=VALUE ...] [--out docs/results] [--quick]
+        [--set PATH=VALUE ...] [--library-set FIELD=VALUE ...] [--out docs/results] [--quick]
 
 ``--set``: walking settings changed in both modes, as ``scripts/exp_walk_variants.py`` takes them
 (a dotted field of ``CrossingConfig``, e.g. ``footholds.interior_cost=0.3``, or ``backend.FIELD``).
+``--library-set``: fields of ``StepLibraryConfig`` for the library mode (e.g. ``candidates=8``).
 
 ``--quick``: part (c) with its first two starts, one seed, flat ground, 0.4 m (smoke test).
 Results and status: ``docs/step_library.md``.
@@ -47,8 +48,8 @@ PARTS = {
 THESIS = {"a": (16, 130.9, 7, 122.6), "b": (13, 90.1, 7, 83.4), "c": (20, 98.4, 10, 98.5), "d": (20, 145.4, 11, 119.4)}
 
 
-def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float, str | None, str, int, bool, dict]) -> list[dict]:
-    part, seed, quick, workdir, max_distance, max_foot, gait_mismatch, figure_path, disturbances, candidates, same_leg, overrides = job
+def _run_part(job: tuple[str, int, bool, str, dict, str | None, str, dict, tuple[str, ...]]) -> list[dict]:
+    part, seed, quick, workdir, library_fields, figure_path, disturbances, overrides, modes = job
     from exp_walk_variants import build_configs
     from stack.terrain.registry import load_registered_heightmap
     from stack.walk.run import run_crossing
@@ -59,7 +60,7 @@ def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float,
         terrain, goal_x, starts = "flat", 0.7, starts[:2]
     hm = load_registered_heightmap(terrain)
     rows = []
-    for mode in ("sequential", "library"):
+    for mode in modes:
         lib_path = Path(workdir) / f"table3_1_{part}_seed{seed}.sqlite"
         if lib_path.exists():
             lib_path.unlink()
@@ -67,11 +68,7 @@ def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float,
             source = None
             if mode == "library":
                 source = open_library_source(lib_path, heightmap=hm, terrain_name=terrain, goal_xy=(goal_x, GOAL_Y),
-                                             goal_radius_m=0.05, config=StepLibraryConfig(max_distance_m=max_distance,
-                                                                                      max_foot_distance_m=max_foot,
-                                                                                      gait_mismatch_m=gait_mismatch,
-                                                                                      candidates=candidates,
-                                                                                      fallback_same_leg=same_leg))
+                                             goal_radius_m=0.05, config=StepLibraryConfig(**library_fields))
             config, backend = build_configs(overrides, seed + 1000 * k, "off" if quick else disturbances)
             try:
                 summary, _ = run_crossing(hm, start=start, goal_xy=(goal_x, GOAL_Y), seed=seed + 1000 * k,
@@ -89,6 +86,30 @@ def _run_part(job: tuple[str, int, bool, str, float | None, float | None, float,
                 # fig. 3.9: the library after the part's last start
                 save_step_library_figure(source.library, figure_path, hm.resampled(0.01), goal_xy=(goal_x, GOAL_Y))
     return rows
+
+
+def library_changes(changes: list[str], *, base: dict | None = None) -> dict:
+    """``FIELD=VALUE`` strings as :class:`~stack.walk.step_library.StepLibraryConfig` fields (added
+    to a copy of ``base``), checked by building the config once. Raises ValueError naming the bad
+    change (an unknown field, a value the config refuses)."""
+    import dataclasses
+
+    from exp_walk_variants import parse_value
+    from stack.errors import StackError
+    from stack.walk.step_library import StepLibraryConfig
+
+    names = {f.name for f in dataclasses.fields(StepLibraryConfig)}
+    fields = dict(base or {})
+    for change in changes:
+        name, eq, text = change.partition("=")
+        if not eq or name not in names:
+            raise ValueError(f"{change!r}: not FIELD=VALUE with a StepLibraryConfig field ({', '.join(sorted(names))})")
+        fields[name] = parse_value(text)
+    try:
+        StepLibraryConfig(**fields)
+    except StackError as exc:
+        raise ValueError(str(exc)) from None
+    return fields
 
 
 def _over_seeds(rs: list[dict], per_seed: list[dict]) -> dict:
@@ -147,7 +168,7 @@ def _table(rows: list[dict], parts: list[str]) -> tuple[str, dict]:
     return "\n".join(lines) + "\n", sums
 
 
-def main() -> int:
+def _parser() -> argparse.ArgumentParser:
     from stack.dog.disturbances import DISTURBANCE_PRESETS
     from stack.walk.step_library import StepLibraryConfig
 
@@ -174,13 +195,62 @@ def main() -> int:
     parser.add_argument("--set", nargs="+", default=[], metavar="PATH=VALUE", dest="changes",
                         help="walking settings for both modes, as exp_walk_variants.py takes them "
                              "(e.g. footholds.interior_cost=0.3)")
+    parser.add_argument("--library-set", nargs="+", default=[], metavar="FIELD=VALUE", dest="library_changes",
+                        help="StepLibraryConfig fields for the library mode (e.g. lookup_after_recovery=true)")
+    parser.add_argument("--sequential-from", type=Path, default=None, metavar="JSON",
+                        help="take the sequential rows from an earlier run's table3_1.json (same disturbances, --set "
+                             "and --quick) and run only the library mode: for changes that touch the library alone")
     parser.add_argument("--quick", action="store_true")
-    args = parser.parse_args()
+    return parser
+
+
+def sequential_rows(path: Path, *, parts: list[str], seeds: list[int], disturbances: str, overrides: dict,
+                    quick: bool) -> list[dict]:
+    """The sequential rows of an earlier run for ``parts`` x ``seeds``. Raises ValueError naming
+    what does not match (disturbances, walking settings, --quick) or what is missing."""
+    try:
+        data = json.loads(Path(path).read_text())
+        settings = data.get("settings")
+        if settings is None:  # a run from before the settings were recorded: its command line
+            old = _parser().parse_args(str(data["command"]).split()[1:])
+            settings = {"disturbances": old.disturbances, "quick": old.quick,
+                        "overrides": {"dead_end_check": True} if old.dead_end_check else {}}
+            from exp_walk_variants import parse_changes
+
+            settings["overrides"] = parse_changes(old.changes, disturbances=old.disturbances, base=settings["overrides"])
+        runs = data["runs"]
+    except (OSError, KeyError, TypeError, json.JSONDecodeError, SystemExit) as exc:
+        raise ValueError(f"{path}: not a table3_1.json ({exc})") from None
+    for name, mine in (("disturbances", disturbances), ("quick", quick), ("overrides", overrides)):
+        theirs = settings.get(name)
+        if name == "overrides":
+            theirs = {k: tuple(v) if isinstance(v, list) else v for k, v in (theirs or {}).items()}
+        if theirs != mine:
+            raise ValueError(f"{path}: its {name} {theirs!r} differ from this run's {mine!r}")
+    rows = []
+    for part in parts:
+        for seed in seeds:
+            got = [r for r in runs if r["mode"] == "sequential" and r["part"] == part and r["seed"] == seed]
+            if len(got) != (2 if quick else len(PARTS[part][2])):
+                raise ValueError(f"{path}: no sequential rows for part {part} seed {seed}")
+            rows += sorted(got, key=lambda r: r["start_index"])
+    return rows
+
+
+def main() -> int:
+    from exp_walk_variants import VariantError, parse_changes
+
+    args = _parser().parse_args()
     if args.workers < 1 or any(s < 0 for s in args.seeds) or args.candidates < 1:
         print("error: --workers and --candidates must be >= 1 and seeds >= 0", file=sys.stderr)
         return 2
-    from exp_walk_variants import VariantError, parse_changes
-
+    try:
+        library_fields = library_changes(args.library_changes, base=dict(
+            max_distance_m=args.max_distance, max_foot_distance_m=args.max_foot_distance,
+            gait_mismatch_m=args.gait_mismatch, candidates=args.candidates, fallback_same_leg=args.fallback_same_leg))
+    except ValueError as exc:
+        print(f"error: --library-set {exc}", file=sys.stderr)
+        return 2
     try:
         overrides = parse_changes(args.changes, disturbances=args.disturbances,
                                   base={"dead_end_check": True} if args.dead_end_check else None)
@@ -189,28 +259,43 @@ def main() -> int:
         return 2
     if args.quick:
         args.parts, args.seeds = ["c"], [0]
+    reused: list[dict] = []
+    if args.sequential_from is not None:
+        try:
+            reused = sequential_rows(args.sequential_from, parts=args.parts, seeds=args.seeds,
+                                     disturbances=args.disturbances, overrides=overrides, quick=args.quick)
+        except ValueError as exc:
+            print(f"error: --sequential-from {exc}", file=sys.stderr)
+            return 2
+    modes = ("library",) if args.sequential_from is not None else ("sequential", "library")
     out = args.out or (ROOT / ("results/table3_1_quick" if args.quick else "docs/results"))
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as workdir:
         fig_part = args.parts[0] if args.quick else "d"
-        jobs = [(p, s, args.quick, workdir, args.max_distance, args.max_foot_distance, args.gait_mismatch,
+        jobs = [(p, s, args.quick, workdir, library_fields,
                  str(out / "fig3_9_step_library.png") if (p == fig_part and s == args.seeds[0]) else None,
-                 args.disturbances, args.candidates, args.fallback_same_leg, overrides)
+                 args.disturbances, overrides, modes)
                 for p in args.parts for s in args.seeds]
         if args.workers == 1 or len(jobs) == 1:
             results = list(map(_run_part, jobs))
         else:
             with ProcessPoolExecutor(max_workers=args.workers) as pool:
                 results = list(pool.map(_run_part, jobs))
-    rows = [r for part_rows in results for r in part_rows]
+    rows = reused + [r for part_rows in results for r in part_rows]
     text, sums = _table(rows, args.parts)
     header = (f"# Table 3.1 (thesis §3.4.3): sequential execution vs the step library\n\n"
               f"`{' '.join(['scripts/exp_table3_1.py', *sys.argv[1:]])}`, {time.strftime('%Y-%m-%d')}, "
               f"{time.perf_counter() - t0:.0f} s wall. Execution time excludes planning (the robot holds its stance "
-              f"while it plans). Falls are counted, not dropped. Disturbances: {args.disturbances}.\n")
+              f"while it plans). Falls are counted, not dropped. Disturbances: {args.disturbances}."
+              + (f" Sequential rows from `{args.sequential_from}` (only the library mode ran)." if reused else "")
+              + "\n")
     (out / "table3_1.md").write_text(header + text)
-    (out / "table3_1.json").write_text(json.dumps({"command": " ".join(sys.argv), "sums": sums, "runs": rows}, indent=1) + "\n")
+    settings = {"disturbances": args.disturbances, "quick": args.quick, "overrides": overrides,
+                "library": library_fields,
+                "sequential_from": str(args.sequential_from) if args.sequential_from is not None else None}
+    (out / "table3_1.json").write_text(json.dumps({"command": " ".join(sys.argv), "settings": settings, "sums": sums,
+                                                   "runs": rows}, indent=1) + "\n")
     print(header + text)
     print(f"wrote {out / 'table3_1.md'} and {out / 'table3_1.json'}")
     return 0

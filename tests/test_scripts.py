@@ -140,12 +140,29 @@ def test_exp_table3_1_quick(tmp_path):
     assert lib[1]["planner_invocations"] == 0 and seq[1]["planner_invocations"] >= 1
     assert "Thesis sums" in (tmp_path / "table3_1.md").read_text()
     assert (tmp_path / "fig3_9_step_library.png").stat().st_size > 10_000  # the library picture
+    # the library mode alone, beside the first run's sequential rows: the same table
+    again = tmp_path / "again"
+    run_script("exp_table3_1.py", "--quick", "--out", again, "--sequential-from", tmp_path / "table3_1.json",
+               timeout=600)
+    data2 = json.loads((again / "table3_1.json").read_text())
+    assert data2["settings"]["sequential_from"] == str(tmp_path / "table3_1.json")
+    assert data2["sums"]["c_over_seeds"] == data["sums"]["c_over_seeds"]  # planning wall times differ
+    key = [(r["mode"], r["start_index"], r["planner_invocations"], r["sim_time_s"], r["steps"]) for r in runs]
+    assert [(r["mode"], r["start_index"], r["planner_invocations"], r["sim_time_s"], r["steps"])
+            for r in data2["runs"]] == key
+    # rows from other disturbances are refused
+    proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "exp_table3_1.py"), "--quick", "--out",
+                           str(tmp_path / "no"), "--disturbances", "heavy", "--sequential-from",
+                           str(tmp_path / "table3_1.json")], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 2 and "disturbances" in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
 
 
-@pytest.mark.parametrize("bad", ["footholds.no_such_field=1", "planner.weight=-1", "footholds.interior_cost"])
-def test_exp_table3_1_refuses_a_bad_setting_before_it_runs(tmp_path, bad):
+@pytest.mark.parametrize("flag, bad", [("--set", "footholds.no_such_field=1"), ("--set", "planner.weight=-1"),
+                                       ("--set", "footholds.interior_cost"), ("--library-set", "no_such_field=1"),
+                                       ("--library-set", "candidates=0")])
+def test_exp_table3_1_refuses_a_bad_setting_before_it_runs(tmp_path, flag, bad):
     proc = subprocess.run([sys.executable, str(ROOT / "scripts" / "exp_table3_1.py"), "--quick", "--out", str(tmp_path),
-                           "--set", bad], capture_output=True, text=True, cwd=ROOT, timeout=120)
+                           flag, bad], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and bad.split("=")[0] in proc.stderr, proc.stderr
     assert not (tmp_path / "table3_1.json").exists()
 

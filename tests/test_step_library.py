@@ -335,6 +335,52 @@ def test_candidates_offer_the_next_nearest_steps_after_the_monitor_rejects_one()
         StepLibraryConfig(fallback_same_leg=1)
 
 
+def test_other_legs_are_offered_once_a_legs_support_triangle_fails_the_incircle_rule():
+    """``other_legs_after_incircle`` (not in the thesis): a step rejected for the in-circle of its
+    support triangle rules out every step of that leg from the stance, so the next offers are the
+    other legs' (even with ``fallback_same_leg``); other rules keep the same-leg fallback."""
+    stances = np.stack([STAND + [d, 0.0, 0.0] for d in (0.001, 0.002, 0.003, 0.004)])
+    legs = [0, 0, 1, 2]
+
+    def offered(reasons, **kw):
+        src = LibrarySource(StepLibrary(StepLibraryConfig(candidates=6, fallback_same_leg=True, **kw)))
+        src.library.add_steps(stances, legs, np.zeros((4, 3)))
+        keys, step = [], src.next_step(STAND, 0)
+        while step is not None:
+            keys.append(step.key)
+            src.unsafe(step, reasons.get(step.key, "unreachable"))
+            step = src.next_step(STAND, 0)
+        return keys
+
+    assert offered({0: "incircle"}) == [0, 1]  # off: the same leg only
+    assert offered({0: "incircle"}, other_legs_after_incircle=True) == [0, 2, 3]
+    assert offered({0: "unreachable"}, other_legs_after_incircle=True) == [0, 1]
+    assert offered({0: "incircle", 2: "incircle"}, other_legs_after_incircle=True) == [0, 2, 3]
+    # a step taken (or a new plan) forgets the blocked legs
+    src = LibrarySource(StepLibrary(StepLibraryConfig(candidates=6, fallback_same_leg=True,
+                                                      other_legs_after_incircle=True)))
+    src.library.add_steps(stances, legs, np.zeros((4, 3)))
+    src.unsafe(src.next_step(STAND, 0), "incircle")
+    step = src.next_step(STAND, 0)
+    assert step.key == 2
+    src.step_done(step, "done")
+    assert src.next_step(STAND, 0).key == 0
+    with pytest.raises(InvalidInputError, match="other_legs_after_incircle"):
+        StepLibraryConfig(other_legs_after_incircle="yes")
+
+
+def test_lookup_after_recovery_is_the_librarys_choice():
+    """After a recovery plan's steps sequential execution plans at once; the library plans at once
+    unless ``lookup_after_recovery`` (then it asks for a step that passes the ordinary monitor)."""
+    from stack.walk.crossing import SequentialSource
+
+    assert SequentialSource().replan_after_recovery is True
+    assert LibrarySource().replan_after_recovery is True
+    assert LibrarySource(StepLibrary(StepLibraryConfig(lookup_after_recovery=True))).replan_after_recovery is False
+    with pytest.raises(InvalidInputError, match="lookup_after_recovery"):
+        StepLibraryConfig(lookup_after_recovery=None)
+
+
 def plan_with_a_step_in_place(rng):
     """Four steps; the second puts its foot (HR) back where it was (thesis §3.4.3)."""
     plan = random_plan(rng, n=4)

@@ -63,7 +63,15 @@ class PlannedStep:
 
 
 class StepSource(abc.ABC):
-    """Where the next step comes from: a single plan (sequential execution) or a library."""
+    """Where the next step comes from: a single plan (sequential execution) or a library.
+
+    ``replan_after_recovery``: after the steps of a recovery plan (relaxed in-circle rule,
+    ``CrossingConfig.recovery_incircle_radius_m``) the robot plans with the ordinary rules (True),
+    or first asks the source for a step that passes the ordinary monitor (False: a library, whose
+    ordinary plans may already cover the stance).
+    """
+
+    replan_after_recovery: bool = True
 
     @abc.abstractmethod
     def next_step(self, stance: np.ndarray, expected_leg: int) -> PlannedStep | None:
@@ -79,10 +87,10 @@ class StepSource(abc.ABC):
     def rejected(self, step: PlannedStep) -> None:  # noqa: B027 - optional hook
         """``step`` cannot go on: the safety monitor rejected it, or it ended early (a caught tip)."""
 
-    def unsafe(self, step: PlannedStep) -> None:
-        """The safety monitor rejected ``step`` from the current stance; :meth:`next_step` may
-        offer another one from the same stance (the step library's ``candidates``) or ``None``
-        (plan). Default: :meth:`rejected`."""
+    def unsafe(self, step: PlannedStep, reason: str = "") -> None:
+        """The safety monitor rejected ``step`` from the current stance (``reason``: its rule);
+        :meth:`next_step` may offer another one from the same stance (the step library's
+        ``candidates``) or ``None`` (plan). Default: :meth:`rejected`."""
         self.rejected(step)
 
 
@@ -332,7 +340,8 @@ def cross_terrain(
             status = "time_limit"
             break
         stance = measured_stance(state, params)
-        step = source.next_step(stance, expected_leg) if pending_reason != "recovery_end" else None
+        ask = pending_reason != "recovery_end" or not source.replan_after_recovery
+        step = source.next_step(stance, expected_leg) if ask else None
         traj = None
         reason = pending_reason if step is None else ""
         front_leg = None  # the front leg to re-place first when the front-slope rule refused a step
@@ -347,7 +356,7 @@ def cross_terrain(
             if not reason and unsafe == REASON_FRONT_SLOPE:
                 front_leg = step.leg - 2  # HL -> FL, HR -> FR
             reason = reason or unsafe
-            source.unsafe(step)
+            source.unsafe(step, unsafe)
             step = source.next_step(stance, expected_leg)
         if step is None:
             if invocations >= config.max_planner_invocations:

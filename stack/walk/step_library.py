@@ -83,6 +83,14 @@ class StepLibraryConfig:
         fallback_same_leg: *not in the thesis*: once a step was rejected from a stance, offer
             only steps of the leg the gait sequence expects next (with ``candidates`` > 1; other
             legs' steps from other plans led into stances without a plan); False.
+        other_legs_after_incircle: *not in the thesis*: once the safety monitor rejected a step
+            for the in-circle of its support triangle (no step of that leg can pass from the
+            stance), offer the nearest steps of the other legs (with ``candidates`` > 1; this
+            overrides ``fallback_same_leg`` at that stance); False.
+        lookup_after_recovery: after the steps of a recovery plan (``CrossingConfig.
+            recovery_incircle_radius_m``, our addition) look up the library with the ordinary
+            safety monitor before planning (thesis §3.4.2: plan only when the selected step is
+            unsafe); False: plan at once, as sequential execution does.
         skip_in_place: never select a step that puts its foot back where it was when its plan's
             next step starts from the same stance (thesis §3.4.3: "sometimes it is not possible to
             move a foot forward so it is stepped in place. In such a case, the trajectory library
@@ -102,6 +110,8 @@ class StepLibraryConfig:
     gait_mismatch_m: float = 0.0
     candidates: int = 1
     fallback_same_leg: bool = False
+    other_legs_after_incircle: bool = False
+    lookup_after_recovery: bool = False
     skip_in_place: bool = True
 
     def __post_init__(self) -> None:
@@ -109,7 +119,7 @@ class StepLibraryConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise InvalidInputError(name, f"must be an integer >= {low}", v)
-        for name in ("fallback_same_leg", "skip_in_place"):
+        for name in ("fallback_same_leg", "other_legs_after_incircle", "lookup_after_recovery", "skip_in_place"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidInputError(name, "must be true or false", getattr(self, name))
         v = self.slow_factor
@@ -204,10 +214,11 @@ class StepLibrary:
                               behavior_ids=behavior_ids)
 
     # ------------------------------------------------------------------ lookup
-    def distances(self, stance: Any, expected_leg: int | None = None, only_leg: int | None = None) -> np.ndarray:
+    def distances(self, stance: Any, expected_leg: int | None = None,
+                  only_leg: int | Collection[int] | None = None) -> np.ndarray:
         """``(N,)`` lookup values: sum of foot distances [m] plus each step's penalty (``inf`` for
         skipped steps in place, for steps with a foot farther than ``max_foot_distance_m``, and
-        for steps of another flight leg than ``only_leg`` when it is given)."""
+        for steps of another flight leg than ``only_leg`` (one leg or several) when it is given)."""
         d = self.stances - np.asarray(stance, dtype=np.float64)[None]
         per_foot = np.sqrt(np.einsum("nfk,nfk->nf", d, d))
         values = per_foot.sum(axis=1) + self._offsets()
@@ -216,11 +227,12 @@ class StepLibrary:
         if expected_leg is not None and self.config.gait_mismatch_m > 0.0:
             values = values + np.where(self.legs == int(expected_leg), 0.0, self.config.gait_mismatch_m)
         if only_leg is not None:
-            values = np.where(self.legs == int(only_leg), values, np.inf)
+            legs = [int(only_leg)] if isinstance(only_leg, (int, np.integer)) else [int(v) for v in only_leg]
+            values = np.where(np.isin(self.legs, legs), values, np.inf)
         return values
 
     def nearest(self, stance: Any, k: int = 2, expected_leg: int | None = None,
-                only_leg: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+                only_leg: int | Collection[int] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """The ``k`` best steps from ``stance``: ``(indices, values)``, values ascending, ties to
         the lower index. Exact: with a kd-tree over the 12-D stances (from ``kdtree_min_steps``
         steps), since the sum of the four foot distances is at least the 12-D Euclidean distance
@@ -277,7 +289,8 @@ class StepLibrary:
         self.recent: deque[int] = deque(maxlen=max(1, self.config.recent_window))
 
     def select(self, stance: Any, *, record: bool = True, expected_leg: int | None = None,
-               exclude: Collection[int] = (), only_leg: int | None = None) -> tuple[int, float, float] | None:
+               exclude: Collection[int] = (),
+               only_leg: int | Collection[int] | None = None) -> tuple[int, float, float] | None:
         """Select the step to take from ``stance``: ``(index, slow_factor, value)`` or None when the
         library is empty (or the nearest step is beyond ``max_distance_m``). The step is slowed
         down if it is among the last ``recent_window`` steps taken. ``record``: count it as taken
@@ -339,13 +352,23 @@ class LibrarySource(StepSource):
         self.plans_added = 0
         self._pending: tuple[int, float | None] | None = None
         self._unsafe: list[int] = []  # steps the safety monitor rejected from the current stance
+        self._blocked_legs: set[int] = set()  # legs whose support triangle failed the in-circle rule here
+
+    @property
+    def replan_after_recovery(self) -> bool:  # type: ignore[override]
+        """Plan at once after a recovery plan's steps unless ``config.lookup_after_recovery``."""
+        return not self.library.config.lookup_after_recovery
 
     def next_step(self, stance: np.ndarray, expected_leg: int) -> PlannedStep | None:
         """The nearest step from ``stance`` that the safety monitor has not rejected from it (at
         most ``config.candidates`` are offered per stance; then None: plan)."""
         if len(self._unsafe) >= self.library.config.candidates:
             return None
-        only = expected_leg if (self._unsafe and self.library.config.fallback_same_leg) else None
+        only: int | tuple[int, ...] | None = expected_leg if (self._unsafe and self.library.config.fallback_same_leg) else None
+        if self._blocked_legs and self.library.config.other_legs_after_incircle:
+            # the support triangle of a rejected leg is too small for any of its steps: offer the
+            # other legs' steps (sequential execution's replan starts with another leg there)
+            only = tuple(v for v in range(4) if v not in self._blocked_legs)
         got = self.library.select(stance, record=False, expected_leg=expected_leg, exclude=self._unsafe, only_leg=only)
         if got is None:
             return None
@@ -355,14 +378,18 @@ class LibrarySource(StepSource):
         st = self.library.step(i)
         return PlannedStep(leg=st.leg, target=st.target, next_target=st.next_target, key=i, slow_factor=slow)
 
-    def unsafe(self, step: PlannedStep) -> None:
+    def unsafe(self, step: PlannedStep, reason: str = "") -> None:
         """The safety monitor rejected ``step`` from the current stance: the next lookup from it
-        skips it (until a step is executed or a plan added)."""
+        skips it (until a step is executed or a plan added). ``reason`` ``"incircle"``: the support
+        triangle of the step's leg is too small, so no step of that leg can pass from here."""
         self._unsafe.append(int(step.key))
+        if reason == "incircle":
+            self._blocked_legs.add(int(step.leg))
 
     def step_done(self, step: PlannedStep, outcome: str) -> None:
         """An executed step counts as taken (a step the safety monitor rejected does not)."""
         self._unsafe.clear()
+        self._blocked_legs.clear()
         pending = getattr(self, "_pending", None)
         if pending is not None and pending[0] == step.key:
             self.library.record_taken(*pending)
@@ -375,6 +402,7 @@ class LibrarySource(StepSource):
         self.library.add_plan(plan, behavior_ids=bids)
         self.plans_added += 1
         self._unsafe.clear()
+        self._blocked_legs.clear()
         # the new plan's first step starts exactly at this stance: it must win the next lookup
         # even where a penalty sits on an older step; clear the recent memory of old steps so the
         # fresh step is not slowed down.
