@@ -199,9 +199,9 @@ class FootholdConfig:
             valid regions: feet land 4.7 mm off their footholds at the median, 8.4 mm at p90, and
             41 % of the landings on the modular rocks were on invalid cells; eroding the valid
             regions by 5 mm instead keeps a quarter of them and starves the planner); 0. At 0.3
-            with a radius of 0.015 m, 400 paired modular-rocks crossings reached 86.3 % against
-            83.3 % with 11 % fewer replans, within the spread (``docs/walking.md``); at 1.0 the
-            planner runs into its time limit.
+            with a radius of 0.015 m, 800 paired modular-rocks crossings reached 84.6 % against
+            83.0 % (p = 0.42) with 7 % fewer replans (``docs/walking.md``); at 1.0 the planner
+            runs into its time limit.
         interior_radius_m: that distance [m] (cell centre to the nearest invalid cell's centre);
             0.01: the 4-neighbours on the 1 cm map the crossings plan on (the backend's terrain
             surface, ``PyBulletBackendConfig.terrain_resolution_m``; 0.015 adds the diagonal
