@@ -369,6 +369,30 @@ def test_other_legs_are_offered_once_a_legs_support_triangle_fails_the_incircle_
         StepLibraryConfig(other_legs_after_incircle="yes")
 
 
+def test_candidates_after_a_step_that_ended_early():
+    """``candidates_after_early_end``: right after a step that ended early (a caught tip) at most
+    that many steps are offered from the stance; after a completed step, ``candidates`` again."""
+    stances = np.stack([STAND + [d, 0.0, 0.0] for d in (0.001, 0.002, 0.003)])
+
+    def offered(src):
+        keys, step = [], src.next_step(STAND, 0)
+        while step is not None:
+            keys.append(step.key)
+            src.unsafe(step, "unreachable")
+            step = src.next_step(STAND, 0)
+        return keys
+
+    src = LibrarySource(StepLibrary(StepLibraryConfig(candidates=3, candidates_after_early_end=1)))
+    src.library.add_steps(stances, [0, 0, 0], np.zeros((3, 3)))
+    assert offered(src) == [0, 1, 2]
+    src.step_done(src.library.step(2), "tipping")
+    assert offered(src) == [0]
+    src.step_done(src.library.step(0), "done")
+    assert offered(src) == [0, 1, 2]
+    with pytest.raises(InvalidInputError, match="candidates_after_early_end"):
+        StepLibraryConfig(candidates_after_early_end=0)
+
+
 def test_lookup_after_recovery_is_the_librarys_choice():
     """After a recovery plan's steps sequential execution plans at once; the library plans at once
     unless ``lookup_after_recovery`` (then it asks for a step that passes the ordinary monitor)."""

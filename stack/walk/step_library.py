@@ -28,6 +28,7 @@ import numpy as np
 
 from stack.errors import InvalidInputError
 from stack.walk.crossing import PlannedStep, StepSource
+from stack.walk.executor import OUTCOME_DONE
 
 __all__ = [
     "StepLibraryConfig",
@@ -87,6 +88,12 @@ class StepLibraryConfig:
             for the in-circle of its support triangle (no step of that leg can pass from the
             stance), offer the nearest steps of the other legs (with ``candidates`` > 1; this
             overrides ``fallback_same_leg`` at that stance); False.
+        candidates_after_early_end: *not in the thesis*: how many steps the monitor may reject
+            from the stance right after a step that ended early (a caught tip, no touch-down);
+            ``None`` (default): ``candidates``. The stored steps of the next legs assume the
+            early-ended foot reached its target (traced: a hind foot put down 8.6 cm short, the
+            library took the plan's next two steps, and no plan existed from the stance they
+            left; ``docs/step_library.md``).
         lookup_after_recovery: after the steps of a recovery plan (``CrossingConfig.
             recovery_incircle_radius_m``, our addition) look up the library with the ordinary
             safety monitor before planning (thesis §3.4.2: plan only when the selected step is
@@ -111,6 +118,7 @@ class StepLibraryConfig:
     candidates: int = 1
     fallback_same_leg: bool = False
     other_legs_after_incircle: bool = False
+    candidates_after_early_end: int | None = None
     lookup_after_recovery: bool = False
     skip_in_place: bool = True
 
@@ -119,6 +127,9 @@ class StepLibraryConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise InvalidInputError(name, f"must be an integer >= {low}", v)
+        v = self.candidates_after_early_end
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+            raise InvalidInputError("candidates_after_early_end", "must be an integer >= 1 or None", v)
         for name in ("fallback_same_leg", "other_legs_after_incircle", "lookup_after_recovery", "skip_in_place"):
             if not isinstance(getattr(self, name), bool):
                 raise InvalidInputError(name, "must be true or false", getattr(self, name))
@@ -353,6 +364,7 @@ class LibrarySource(StepSource):
         self._pending: tuple[int, float | None] | None = None
         self._unsafe: list[int] = []  # steps the safety monitor rejected from the current stance
         self._blocked_legs: set[int] = set()  # legs whose support triangle failed the in-circle rule here
+        self._early_end = False  # the last step taken ended early (a caught tip, no touch-down)
 
     @property
     def replan_after_recovery(self) -> bool:  # type: ignore[override]
@@ -362,7 +374,11 @@ class LibrarySource(StepSource):
     def next_step(self, stance: np.ndarray, expected_leg: int) -> PlannedStep | None:
         """The nearest step from ``stance`` that the safety monitor has not rejected from it (at
         most ``config.candidates`` are offered per stance; then None: plan)."""
-        if len(self._unsafe) >= self.library.config.candidates:
+        cfg = self.library.config
+        limit = cfg.candidates
+        if self._early_end and cfg.candidates_after_early_end is not None:
+            limit = cfg.candidates_after_early_end
+        if len(self._unsafe) >= limit:
             return None
         only: int | tuple[int, ...] | None = expected_leg if (self._unsafe and self.library.config.fallback_same_leg) else None
         if self._blocked_legs and self.library.config.other_legs_after_incircle:
@@ -390,6 +406,7 @@ class LibrarySource(StepSource):
         """An executed step counts as taken (a step the safety monitor rejected does not)."""
         self._unsafe.clear()
         self._blocked_legs.clear()
+        self._early_end = outcome != OUTCOME_DONE
         pending = getattr(self, "_pending", None)
         if pending is not None and pending[0] == step.key:
             self.library.record_taken(*pending)
@@ -403,6 +420,7 @@ class LibrarySource(StepSource):
         self.plans_added += 1
         self._unsafe.clear()
         self._blocked_legs.clear()
+        self._early_end = False
         # the new plan's first step starts exactly at this stance: it must win the next lookup
         # even where a penalty sits on an older step; clear the recent memory of old steps so the
         # fresh step is not slowed down.
