@@ -380,8 +380,8 @@ class LibrarySource(StepSource):
             limit = cfg.candidates_after_early_end
         if len(self._unsafe) >= limit:
             return None
-        only: int | tuple[int, ...] | None = expected_leg if (self._unsafe and self.library.config.fallback_same_leg) else None
-        if self._blocked_legs and self.library.config.other_legs_after_incircle:
+        only: int | tuple[int, ...] | None = expected_leg if (self._unsafe and cfg.fallback_same_leg) else None
+        if self._blocked_legs and cfg.other_legs_after_incircle:
             # the support triangle of a rejected leg is too small for any of its steps: offer the
             # other legs' steps (sequential execution's replan starts with another leg there)
             only = tuple(v for v in range(4) if v not in self._blocked_legs)
@@ -394,6 +394,12 @@ class LibrarySource(StepSource):
         st = self.library.step(i)
         return PlannedStep(leg=st.leg, target=st.target, next_target=st.next_target, key=i, slow_factor=slow)
 
+    def _new_stance(self, *, early_end: bool) -> None:
+        """Forget what the monitor rejected from the last stance (a step was taken or a plan added)."""
+        self._unsafe.clear()
+        self._blocked_legs.clear()
+        self._early_end = early_end
+
     def unsafe(self, step: PlannedStep, reason: str = "") -> None:
         """The safety monitor rejected ``step`` from the current stance: the next lookup from it
         skips it (until a step is executed or a plan added). ``reason`` ``"incircle"``: the support
@@ -404,9 +410,7 @@ class LibrarySource(StepSource):
 
     def step_done(self, step: PlannedStep, outcome: str) -> None:
         """An executed step counts as taken (a step the safety monitor rejected does not)."""
-        self._unsafe.clear()
-        self._blocked_legs.clear()
-        self._early_end = outcome != OUTCOME_DONE
+        self._new_stance(early_end=outcome != OUTCOME_DONE)
         pending = getattr(self, "_pending", None)
         if pending is not None and pending[0] == step.key:
             self.library.record_taken(*pending)
@@ -418,9 +422,7 @@ class LibrarySource(StepSource):
             bids = append_plan_to_store(self.store, plan, step_data=self.step_data, goal=self.goal)
         self.library.add_plan(plan, behavior_ids=bids)
         self.plans_added += 1
-        self._unsafe.clear()
-        self._blocked_legs.clear()
-        self._early_end = False
+        self._new_stance(early_end=False)
         # the new plan's first step starts exactly at this stance: it must win the next lookup
         # even where a penalty sits on an older step; clear the recent memory of old steps so the
         # fresh step is not slowed down.
